@@ -1,0 +1,1 @@
+"""Ground tools: offboard client, telemetry tools, scenario runner, in-process simulation."""

@@ -1,0 +1,46 @@
+"""`gcs` command line: one sub-command per tool.
+
+Each tool module exposes ``register(subparsers)`` which adds its sub-command and sets
+``func`` to a callable taking the parsed ``argparse.Namespace`` and returning an exit code.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Modules that provide sub-commands, in the order `gcs --help` lists them.
+TOOL_MODULES = (
+    "gcs_tools.simulate",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from geoadapt import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="gcs",
+        description="geoadapt ground tools: simulate, fly, record and plot the adaptive geometric controller.",
+    )
+    parser.add_argument("--version", action="version", version=f"geoadapt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in TOOL_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("gcs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

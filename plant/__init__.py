@@ -1,0 +1,1 @@
+"""Plant simulator: pure dynamics (plant.core) and the daemon that serves it over MAVLink (plant.daemon)."""
