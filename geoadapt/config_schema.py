@@ -1,0 +1,396 @@
+"""The configuration schema, as data: one `Key` entry per configuration key.
+
+Conventions for every key (shared by the fcu, the plant and the tools): SI units; world frame NED and
+body frame FRD; e3 = [0, 0, 1] points DOWN, gravity acts along +g e3, rotor thrust along -R e3;
+quaternions are w-x-y-z and rotate body FRD into world NED.
+
+Adding a key is one `Key(...)` entry in `SCHEMA` (and a regenerated `docs/configuration.md`:
+``python -m geoadapt.config_docs > docs/configuration.md``). Checks that involve two keys are one
+`Check(...)` entry in `CHECKS`. The loader and validator live in `geoadapt.config`; this module holds
+no logic beyond describing the keys and rendering values/ranges as text (shared by error messages
+and the docs, so both say the same thing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+# Value types. Vectors come back as tuples of floats, matrices as tuples of row tuples.
+FLOAT = "float"  # int accepted and converted; bool rejected; must be finite
+INT = "int"  # bool rejected; float rejected (even 500.0)
+BOOL = "bool"
+STR = "str"  # non-empty; optionally restricted to `choices`
+VEC3 = "vec3"  # 3 floats
+QUAT = "quat"  # 4 floats w-x-y-z, norm within QUAT_NORM_TOL of 1 (rejected otherwise, never normalised)
+MAT3 = "mat3"  # 3x3 floats, symmetric; `spd` / `physical` flags add checks
+FLOATS = "floats"  # list of floats; optional fixed `length`, `increasing`
+TABLE_LIST = "table_list"  # array of tables, each validated against the sub-schema `items`
+
+TYPES = (FLOAT, INT, BOOL, STR, VEC3, QUAT, MAT3, FLOATS, TABLE_LIST)
+
+QUAT_NORM_TOL = 1e-6
+# Relative tolerance for mat3 symmetry: |a_ij - a_ji| <= SYMMETRY_RTOL * max|a|.
+SYMMETRY_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Key:
+    """One configuration key.
+
+    name: dotted key (``fcu.gains.kx``); inside a table_list sub-schema, a bare item key (``t_s``).
+    gt/ge/lt/le: bounds for numbers (applied per element for vec3/floats).
+    required: only for table_list items: the item must give it (no default).
+    nullable: the key may be absent and then reads as None (optional values with no default).
+    default_text: docs text for a default computed at load time (e.g. the file stem).
+    """
+
+    name: str
+    type: str
+    default: Any
+    doc: str
+    unit: str = ""
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+    increasing: bool = False
+    spd: bool = False
+    physical: bool = False
+    required: bool = False
+    nullable: bool = False
+    items: tuple["Key", ...] = ()
+    default_text: str | None = None
+
+    def __post_init__(self) -> None:
+        # Catch schema typos at import time rather than at some user's first load.
+        if self.type not in TYPES:
+            raise TypeError(f"schema entry {self.name!r}: unknown type {self.type!r}")
+        if self.gt is not None and self.ge is not None or self.lt is not None and self.le is not None:
+            raise TypeError(f"schema entry {self.name!r}: give at most one lower and one upper bound")
+        if self.physical and not self.spd:
+            raise TypeError(f"schema entry {self.name!r}: physical implies spd")
+        if (self.type == TABLE_LIST) != bool(self.items):
+            raise TypeError(f"schema entry {self.name!r}: table_list needs items (and only it may have them)")
+
+
+@dataclass(frozen=True)
+class Check:
+    """A check across two keys; a failure is reported against `key` (the first key).
+
+    op: "<" / "<=" (key op other, scalars); "within" (scalar key within the 2-list other, inclusive);
+    "eigs_within" (every eigenvalue of the mat3 key within the 2-list other, inclusive).
+    """
+
+    key: str
+    op: str
+    other: str
+    doc: str
+
+
+# Reusable shapes.
+_ZERO3 = (0.0, 0.0, 0.0)
+_SEED_J = ((0.08, 0.0, 0.0), (0.0, 0.08, 0.0), (0.0, 0.0, 0.14))
+_SEED_J_HAT = ((0.07, 0.0, 0.0), (0.0, 0.07, 0.0), (0.0, 0.0, 0.13))
+
+PAYLOAD_EVENT_ITEMS: tuple[Key, ...] = (
+    Key("t_s", FLOAT, None, "Simulated time of the event, from the start of the run.", "s", ge=0.0, required=True),
+    Key("mass_scale", FLOAT, 1.0, "New true mass = mass_scale x vehicle.mass (relative to vehicle.mass, not cumulative).", gt=0.0),
+    Key("inertia_scale", FLOAT, 1.0, "New true inertia = inertia_scale x vehicle.inertia (not cumulative).", gt=0.0),
+    Key("mass", FLOAT, None, "Absolute new true mass; wins over mass_scale.", "kg", gt=0.0, nullable=True),
+    Key(
+        "inertia",
+        MAT3,
+        None,
+        "Absolute new true inertia (body FRD, about the centre of mass); wins over inertia_scale.",
+        "kg·m²",
+        spd=True,
+        physical=True,
+        nullable=True,
+    ),
+)
+
+SCHEMA: tuple[Key, ...] = (
+    # ---- world
+    Key("world.gravity", FLOAT, 9.81, "Gravitational acceleration g; gravity acts along +e3 (down, NED).", "m/s²", gt=0.0),
+    # ---- vehicle (the plant's truth; the fcu's model comes from fcu.initial_estimate)
+    Key("vehicle.mass", FLOAT, 4.0, "True mass m (seed eq 42).", "kg", gt=0.0),
+    Key(
+        "vehicle.inertia",
+        MAT3,
+        _SEED_J,
+        "True inertia J about the centre of mass, body FRD axes (seed eq 42).",
+        "kg·m²",
+        spd=True,
+        physical=True,
+    ),
+    Key(
+        "vehicle.arm_length",
+        FLOAT,
+        0.25,
+        "Distance of each rotor centre from the body origin; quad-X, rotors at ±45° from the body x axis.",
+        "m",
+        gt=0.0,
+    ),
+    Key("vehicle.rotor.max_thrust", FLOAT, 20.0, "Thrust of one rotor at full command (u = 1).", "N", gt=0.0),
+    Key("vehicle.rotor.min_thrust", FLOAT, 0.0, "Thrust of one rotor at zero command (u = 0).", "N", ge=0.0),
+    Key(
+        "vehicle.rotor.moment_coefficient",
+        FLOAT,
+        0.016,
+        "Yaw reaction torque per newton of rotor thrust.",
+        "m",
+        gt=0.0,
+    ),
+    Key(
+        "vehicle.rotor.thrust_model_factor",
+        FLOAT,
+        1.0,
+        "PX4 THR_MDL_FAC k: thrust/max = k u² + (1 − k) u for command u in [0, 1].",
+        ge=0.0,
+        le=1.0,
+    ),
+    Key(
+        "vehicle.rotor.time_constant_s",
+        FLOAT,
+        0.0,
+        "First-order rotor lag time constant; 0 = ideal (thrust follows the command instantly).",
+        "s",
+        ge=0.0,
+    ),
+    # ---- fcu (controller)
+    Key("fcu.rate_hz", INT, 500, "Control loop rate (free-running; in lockstep the plant's state rate drives it).", "Hz", ge=50, le=2000),
+    Key("fcu.estimate_rate_hz", FLOAT, 10.0, "Rate of the estimate telemetry (NAMED_VALUE_FLOAT m_hat, J*_hat).", "Hz", gt=0.0),
+    Key("fcu.initial_estimate.mass", FLOAT, 3.6, "Initial mass estimate m̂(0); also the nominal m0 of errata E7.", "kg", gt=0.0),
+    Key(
+        "fcu.initial_estimate.inertia",
+        MAT3,
+        _SEED_J_HAT,
+        "Initial inertia estimate Ĵ(0), body FRD axes (seed eq 42).",
+        "kg·m²",
+        spd=True,
+        physical=True,
+    ),
+    Key("fcu.gains.kx", FLOAT, 2.0, "Position gain k_x (seed eq 44).", "N/m", gt=0.0),
+    Key("fcu.gains.kv", FLOAT, 16.0, "Velocity gain k_v (seed eq 44).", "N·s/m", gt=0.0),
+    Key("fcu.gains.kR", FLOAT, 10.0, "Attitude gain k_R (seed eq 44).", "N·m", gt=0.0),
+    Key("fcu.gains.kW", FLOAT, 1.0, "Angular-rate gain k_Ω (seed eq 44).", "N·m·s", gt=0.0),
+    Key("fcu.gains.c1", FLOAT, 0.5, "Translational cross-term constant c1 in e1 = (c1/m0) e_x + e_v (eq 35, errata E7).", ge=0.0),
+    Key("fcu.gains.c2", FLOAT, 0.5, "Rotational cross-term constant c2 in e2 = c2 e_R + e_Ω (eq 35).", ge=0.0),
+    Key("fcu.adaptation.enabled", BOOL, True, "Run the adaptive law (eq 40); false holds P̂ at the initial estimate."),
+    Key("fcu.adaptation.gamma_mass", FLOAT, 1.0, "Adaptation gain γ for the mass block of P̂ (errata E11); 1 = seed.", ge=0.0),
+    Key("fcu.adaptation.gamma_inertia", FLOAT, 1.0, "Adaptation gain γ for the inertia block of P̂ (errata E11); 1 = seed.", ge=0.0),
+    Key("fcu.adaptation.leakage", FLOAT, 0.0, "Leakage: pull of P̂⁻¹ toward the prior P̂(0)⁻¹; 0 = none (seed).", "1/s", ge=0.0),
+    Key(
+        "fcu.adaptation.mass_bounds",
+        FLOATS,
+        (0.1, 1000.0),
+        "[min, max] allowed for the mass estimate m̂.",
+        "kg",
+        gt=0.0,
+        length=2,
+        increasing=True,
+    ),
+    Key(
+        "fcu.adaptation.inertia_eig_bounds",
+        FLOATS,
+        (1e-5, 100.0),
+        "[min, max] allowed for the principal moments (eigenvalues) of Ĵ.",
+        "kg·m²",
+        gt=0.0,
+        length=2,
+        increasing=True,
+    ),
+    # ---- scenario
+    Key("scenario.name", STR, None, "Scenario name used in summaries and logs.", default_text="file stem"),
+    Key("scenario.duration_s", FLOAT, 60.0, "Length of the run in simulated time.", "s", gt=0.0),
+    Key("scenario.trajectory.type", STR, "lissajous", "Desired trajectory: lissajous (x_d,i = c_i + a_i sin(ω_i t + φ_i)) or hover (x_d = center).", choices=("lissajous", "hover")),
+    Key(
+        "scenario.trajectory.center",
+        VEC3,
+        _ZERO3,
+        "Centre c of the trajectory, world NED: x_d,i = c_i + a_i sin(ω_i t + φ_i).",
+        "m",
+    ),
+    Key("scenario.trajectory.amplitude", VEC3, (1.0, 1.0, 1.0), "Amplitudes a_i per NED axis.", "m"),
+    Key(
+        "scenario.trajectory.frequency",
+        VEC3,
+        (0.1, 0.1, 1.0 / 15.0),
+        "Angular frequencies ω_i per NED axis (seed eq 41: 1/10, 1/10, 1/15).",
+        "rad/s",
+    ),
+    Key(
+        "scenario.trajectory.phase",
+        VEC3,
+        (0.0, math.pi / 2.0, math.pi / 4.0),
+        "Phases φ_i per NED axis (seed eq 41: cos(t/10) = sin(t/10 + π/2)).",
+        "rad",
+    ),
+    Key("scenario.trajectory.yaw0", FLOAT, 0.0, "Desired yaw at t = 0: ψ_d = yaw0 + yaw_rate t; b1d = [cos ψ_d, sin ψ_d, 0].", "rad"),
+    Key("scenario.trajectory.yaw_rate", FLOAT, -0.1, "Desired yaw rate (seed eq 41: ψ_d = −t/10).", "rad/s"),
+    # ---- plant (simulator)
+    Key("plant.initial_state.position", VEC3, _ZERO3, "Initial position, world NED.", "m"),
+    Key("plant.initial_state.velocity", VEC3, _ZERO3, "Initial velocity, world NED.", "m/s"),
+    Key(
+        "plant.initial_state.attitude",
+        QUAT,
+        (1.0, 0.0, 0.0, 0.0),
+        "Initial attitude quaternion w-x-y-z, body FRD → world NED (unit norm within 1e-6).",
+    ),
+    Key("plant.initial_state.body_rates", VEC3, _ZERO3, "Initial angular velocity Ω, body FRD.", "rad/s"),
+    Key("plant.ground.enabled", BOOL, False, "Simulate a ground plane (false = free space, as in the seed)."),
+    Key("plant.ground.z", FLOAT, 0.0, "NED z of the ground surface (the ground is at z >= this, since +z is down).", "m"),
+    Key("plant.wind.force", VEC3, _ZERO3, "Constant external force on the vehicle, world NED.", "N"),
+    Key("plant.noise.enabled", BOOL, False, "Add Gaussian noise to the state the plant sends."),
+    Key("plant.noise.seed", INT, 0, "Seed of the noise generator (runs are deterministic for a seed).", ge=0),
+    Key("plant.noise.position_std", FLOAT, 0.0, "Standard deviation of position noise, per axis.", "m", ge=0.0),
+    Key("plant.noise.velocity_std", FLOAT, 0.0, "Standard deviation of velocity noise, per axis.", "m/s", ge=0.0),
+    Key("plant.noise.attitude_std", FLOAT, 0.0, "Standard deviation of attitude noise (rotation angle, per axis).", "rad", ge=0.0),
+    Key("plant.noise.rate_std", FLOAT, 0.0, "Standard deviation of body-rate noise, per axis.", "rad/s", ge=0.0),
+    Key(
+        "plant.payload_events",
+        TABLE_LIST,
+        (),
+        "Changes of the true mass/inertia during the run ([[plant.payload_events]] tables; entries below).",
+        items=PAYLOAD_EVENT_ITEMS,
+    ),
+    Key("plant.integrator_substeps", INT, 1, "Integrator substeps per plant step.", ge=1, le=100),
+    Key("plant.lockstep", BOOL, True, "Lockstep: advance only after the command answering the last state arrives."),
+    Key("plant.speed_factor", FLOAT, 0.0, "Pacing: 1 = real time, k = k x real time, 0 = as fast as possible.", ge=0.0),
+    Key("plant.command_timeout_s", FLOAT, 0.5, "Free-running: cut the motors when no command arrives for this long.", "s", gt=0.0),
+    Key("plant.lockstep_timeout_s", FLOAT, 0.2, "Lockstep: re-send the state after waiting this long for its command.", "s", gt=0.0),
+    Key("plant.rate_hz", INT, 500, "Rate at which the plant sends state (its step in lockstep).", "Hz", ge=1, le=10000),
+    # ---- link (the instance number N is added to every port at run time)
+    Key("link.host", STR, "127.0.0.1", "Address both daemons bind and send to (loopback by default)."),
+    Key("link.plant_port_base", INT, 4560, "fcu ⇄ plant MAVLink port; + instance.", ge=1, le=65535),
+    Key("link.offboard_port_base", INT, 14540, "Offboard API (MAVSDK-style) MAVLink port; + instance.", ge=1, le=65535),
+    Key("link.gcs_port_base", INT, 14550, "GCS (QGroundControl-style) MAVLink port; + instance.", ge=1, le=65535),
+    Key("link.zenoh_port_base", INT, 7447, "Zenoh peer listen port; + instance.", ge=1, le=65535),
+)
+
+CHECKS: tuple[Check, ...] = (
+    Check("vehicle.rotor.min_thrust", "<", "vehicle.rotor.max_thrust", "a rotor's thrust range must not be empty"),
+    Check("fcu.estimate_rate_hz", "<=", "fcu.rate_hz", "the estimate is published at most once per control tick"),
+    Check("fcu.initial_estimate.mass", "within", "fcu.adaptation.mass_bounds", "the initial estimate must be admissible"),
+    Check(
+        "fcu.initial_estimate.inertia",
+        "eigs_within",
+        "fcu.adaptation.inertia_eig_bounds",
+        "the initial estimate must be admissible",
+    ),
+)
+
+KEYS: dict[str, Key] = {k.name: k for k in SCHEMA}
+
+
+def _sections(keys: tuple[Key, ...]) -> dict[str, tuple[str, ...]]:
+    """Map every section prefix ("" = root) to its direct children, in schema order."""
+    children: dict[str, list[str]] = {}
+    for key in keys:
+        parts = key.name.split(".")
+        for i in range(len(parts)):
+            parent = ".".join(parts[:i])
+            child = parts[i]
+            lst = children.setdefault(parent, [])
+            if child not in lst:
+                lst.append(child)
+    return {p: tuple(c) for p, c in children.items()}
+
+
+SECTIONS: dict[str, tuple[str, ...]] = _sections(SCHEMA)
+TOP_LEVEL: tuple[str, ...] = SECTIONS[""]
+
+if len(KEYS) != len(SCHEMA) or any(name in SECTIONS for name in KEYS):
+    raise TypeError("schema: duplicate key, or a key that is also a section")
+
+
+# ---- text rendering shared by error messages and the docs
+
+
+def format_value(value: Any) -> str:
+    """Render a value as a TOML literal (what the user would write in a file)."""
+    if value is None:
+        return "(none)"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(format_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {format_value(v)}" for k, v in value.items()) + "}"
+    return repr(value)
+
+
+def _num(x: float) -> str:
+    # Bounds read better as "> 0" than "> 0.0".
+    if isinstance(x, float) and x.is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return format_value(x)
+
+
+def interval_text(key: Key) -> str:
+    """Bounds as text: "> 0", ">= 0", "[50, 2000]", "(0, 1]"; "" when unbounded."""
+    lo = ("(", key.gt) if key.gt is not None else ("[", key.ge) if key.ge is not None else None
+    hi = (")", key.lt) if key.lt is not None else ("]", key.le) if key.le is not None else None
+    if lo and hi:
+        return f"{lo[0]}{_num(lo[1])}, {_num(hi[1])}{hi[0]}"
+    if lo:
+        return f"{'>' if lo[0] == '(' else '>='} {_num(lo[1])}"
+    if hi:
+        return f"{'<' if hi[0] == ')' else '<='} {_num(hi[1])}"
+    return ""
+
+
+def range_text(key: Key) -> str:
+    """Everything a value must satisfy beyond its type, as one short phrase (docs 'range' column)."""
+    parts = []
+    if key.choices:
+        parts.append("one of " + ", ".join(key.choices))
+    if key.type == FLOATS and key.length is not None:
+        parts.append(f"length {key.length}")
+    if key.increasing:
+        parts.append("increasing")
+    iv = interval_text(key)
+    if iv:
+        parts.append(("each " + iv) if key.type in (VEC3, FLOATS) else iv)
+    if key.type == QUAT:
+        parts.append("unit norm (±" + f"{QUAT_NORM_TOL:.0e}".replace("e-0", "e-") + ")")
+    if key.type == MAT3:
+        parts.append("symmetric")
+    if key.spd:
+        parts.append("positive definite")
+    if key.physical:
+        parts.append("principal moments satisfy the triangle inequality")
+    return "; ".join(parts)
+
+
+TYPE_TEXT = {
+    FLOAT: "float",
+    INT: "int",
+    BOOL: "bool",
+    STR: "str",
+    VEC3: "vec3",
+    QUAT: "quat",
+    MAT3: "mat3",
+    FLOATS: "floats",
+    TABLE_LIST: "table list",
+}
+
+
+def type_text(key: Key) -> str:
+    if key.type == FLOATS and key.length is not None:
+        return f"floats[{key.length}]"
+    return TYPE_TEXT[key.type]
