@@ -1,0 +1,249 @@
+"""Natural adaptive law on P(4) with the Bregman log-det divergence (seed eqs 33-40, errata E4, E7, E8, E11).
+
+Regressor and update, as implemented:
+
+    e1 = (c1/m0) e_x + e_v                    (eq 35 with the nominal mass m0, E7)
+    e2 = e_Ω + c2 e_R                          (eq 36)
+    Y(Ω, α) = -(Y1 + Y2)  so that  Y J̄ = Ω × JΩ - Jα      (eqs 28-29, sign per E4)
+    Z = Yᵀ e2 ∈ R⁶,   B = [[B3, 0], [0, B44]]             (eq 38)
+    B3 = [[Z2+Z3, -Z4/2, -Z5/2], [-Z4/2, Z1+Z3, -Z6/2], [-Z5/2, -Z6/2, Z1+Z2]],  B44 = e1 · (ẍd - g e3)  (E8)
+    dP̂/dt = -P̂ Γ(B) P̂   with Γ scaling the inertia block by γ_J and the mass entry by γ_m   (eq 40, E11)
+
+so that tr(B P̃) = e1 · m̃ (ẍd - g e3) + e2 · Y J̃ (eq 37) and the scaled divergence term of V̂ cancels it.
+h = 0 keeps P̂ block diagonal: dΣ̂/dt = -γ_J Σ̂ B3 Σ̂ and dm̂/dt = -γ_m m̂² B44.
+
+Discrete step (keeps P̂ ≻ 0 for ANY B and Δt): the second-order truncation of the exponential-map step of
+the affine-invariant metric (eq 12),
+
+    P̂⁺ = P̂^½ (I - X + ½X²) P̂^½ = P̂ - Δt P̂ΓP̂ + ½Δt² P̂ΓP̂ΓP̂,   X = Δt P̂^½ Γ P̂^½.
+
+Since I - X + ½X² = ½ I + ½ (I - X)² ≻ 0 for every symmetric X, P̂⁺ ≻ 0 always; and it agrees with the
+exact step P̂^½ expm(-X) P̂^½ to O(Δt³), hence with the continuous law to first order (and second).
+It costs three 3x3 products instead of two eigendecompositions. An optional leakage λ adds
+λ(P0⁻¹ - P̂⁻¹) to Γ, i.e. d(P̂⁻¹)/dt gains a pull toward the prior.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .inertia import J_from_sigma, bregman_divergence, sigma_from_J
+
+
+def Y_matrix(Omega, alpha):
+    """Y = -(Y1 + Y2) of eqs 28-29 (E4): a 3x6 tuple of rows with Y J̄ = Ω × JΩ - Jα."""
+    w1, w2, w3 = Omega
+    a1, a2, a3 = alpha
+    Y1 = ((0.0, w2 * w3, -w2 * w3, w1 * w3, -w1 * w2, w3 * w3 - w2 * w2),
+          (-w1 * w3, 0.0, w1 * w3, -w2 * w3, w1 * w1 - w3 * w3, w2 * w1),
+          (w1 * w2, -w2 * w1, 0.0, w2 * w2 - w1 * w1, w3 * w2, -w3 * w1))
+    Y2 = ((a1, 0.0, 0.0, a2, a3, 0.0),
+          (0.0, a2, 0.0, a1, 0.0, a3),
+          (0.0, 0.0, a3, 0.0, a1, a2))
+    return tuple(tuple(-(Y1[i][k] + Y2[i][k]) for k in range(6)) for i in range(3))
+
+
+def Z_vector(Omega, alpha, e2):
+    """Z = Yᵀ e2 (the row vector e2ᵀ Y of eq 38), without forming Y."""
+    w1, w2, w3 = Omega
+    a1, a2, a3 = alpha
+    p, q, r = e2
+    # Column k of Y is Ω × E_k Ω - E_k α for the basis matrix E_k of J̄; tests check this against Y_matrix.
+    return (
+        -p * a1 + q * w1 * w3 - r * w1 * w2,
+        -p * w2 * w3 - q * a2 + r * w1 * w2,
+        p * w2 * w3 - q * w1 * w3 - r * a3,
+        -p * (w1 * w3 + a2) + q * (w2 * w3 - a1) + r * (w1 * w1 - w2 * w2),
+        p * (w1 * w2 - a3) + q * (w3 * w3 - w1 * w1) - r * (w2 * w3 + a1),
+        p * (w2 * w2 - w3 * w3) - q * (w1 * w2 + a3) + r * (w1 * w3 - a2),
+    )
+
+
+def B_inertia_block(Z):
+    """The 3x3 inertia block B3 of eq 38."""
+    Z1, Z2, Z3, Z4, Z5, Z6 = Z
+    return ((Z2 + Z3, -0.5 * Z4, -0.5 * Z5),
+            (-0.5 * Z4, Z1 + Z3, -0.5 * Z6),
+            (-0.5 * Z5, -0.5 * Z6, Z1 + Z2))
+
+
+def B_mass_entry(e1, a_d, g):
+    """B44 = e1 · (ẍd - g e3) (eq 38, E8), NED."""
+    return e1[0] * a_d[0] + e1[1] * a_d[1] + e1[2] * (a_d[2] - g)
+
+
+def e1_e2(e_x, e_v, e_R, e_W, c1, c2, m0):
+    """e1 = (c1/m0) e_x + e_v (E7),  e2 = e_Ω + c2 e_R (eq 36)."""
+    k = c1 / m0
+    return ((k * e_x[0] + e_v[0], k * e_x[1] + e_v[1], k * e_x[2] + e_v[2]),
+            (e_W[0] + c2 * e_R[0], e_W[1] + c2 * e_R[1], e_W[2] + c2 * e_R[2]))
+
+
+def B_matrix(B3, B44):
+    """The full 4x4 B (numpy) for analysis and telemetry."""
+    B = np.zeros((4, 4))
+    B[:3, :3] = B3
+    B[3, 3] = B44
+    return B
+
+
+def _sym_mul(A, B):
+    """A B for 3x3 tuples of rows (unrolled)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return ((a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22),
+            (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22),
+            (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22))
+
+
+def retraction_step_sigma(S, G, dt):
+    """Σ⁺ = Σ - Δt ΣGΣ + ½Δt² ΣGΣGΣ, symmetrised: PD for any symmetric G and Δt (see module doc)."""
+    SG = _sym_mul(S, G)
+    X = _sym_mul(SG, S)           # Σ G Σ
+    X2 = _sym_mul(SG, X)          # Σ G Σ G Σ
+    h, h2 = dt, 0.5 * dt * dt
+    out = [[S[i][j] - h * X[i][j] + h2 * X2[i][j] for j in range(3)] for i in range(3)]
+    o01 = 0.5 * (out[0][1] + out[1][0])
+    o02 = 0.5 * (out[0][2] + out[2][0])
+    o12 = 0.5 * (out[1][2] + out[2][1])
+    return ((out[0][0], o01, o02), (o01, out[1][1], o12), (o02, o12, out[2][2]))
+
+
+def is_pd3(S) -> bool:
+    """Sylvester's criterion for a symmetric 3x3 (leading principal minors > 0); False on NaN."""
+    (a, b, c), (_, e, f), (_, _, i) = S
+    m2 = a * e - b * b
+    m3 = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c)
+    return a > 0.0 and m2 > 0.0 and m3 > 0.0
+
+
+def retraction_step_mass(m, g44, dt):
+    """m⁺ = m (1 - x + x²/2), x = Δt m Γ44: positive for any Γ44 and Δt."""
+    x = dt * m * g44
+    return m * (1.0 - x + 0.5 * x * x)
+
+
+def exact_step(P, G, dt):
+    """Reference exponential-map step P^½ expm(-Δt P^½ G P^½) P^½ (numpy; for tests and analysis)."""
+    P = np.asarray(P, float)
+    w, V = np.linalg.eigh(P)
+    Ph = (V * np.sqrt(w)) @ V.T
+    X = dt * Ph @ np.asarray(G, float) @ Ph
+    wx, Vx = np.linalg.eigh(0.5 * (X + X.T))
+    E = (Vx * np.exp(-wx)) @ Vx.T
+    out = Ph @ E @ Ph
+    return 0.5 * (out + out.T)
+
+
+class AdaptiveGains(NamedTuple):
+    enabled: bool
+    gamma_mass: float
+    gamma_inertia: float
+    leakage: float = 0.0
+    mass_bounds: tuple = (0.0, math.inf)
+    inertia_eig_bounds: tuple = (1e-6, 1e3)  # on the eigenvalues of Σ̂, kg·m²
+
+
+class Estimate(NamedTuple):
+    m_hat: float
+    J_hat: tuple
+
+
+class NaturalAdaptiveLaw:
+    """Holds P̂ = [[Σ̂, 0], [0, m̂]] and advances it with eq 40 (E11 gains). Pure: no clock, no I/O."""
+
+    def __init__(self, m0: float, J0, gains: AdaptiveGains):
+        self.m0 = float(m0)
+        self.J0 = tuple(tuple(float(v) for v in row) for row in J0)
+        self.Sigma0 = sigma_from_J(self.J0)
+        self._Sigma0_inv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(np.array(self.Sigma0)))
+        self.gains = gains
+        self.Sigma_hat = self.Sigma0
+        self.m_hat = self.m0
+        self.J_hat = self.J0
+        self.rejected_steps = 0  # updates refused because rounding would have left the PD cone
+        self.bounded_steps = 0  # updates whose Σ̂ eigenvalues had to be clipped into the bounds
+
+    def reset(self, m=None, J=None):
+        self.m_hat = self.m0 if m is None else float(m)
+        self.J_hat = self.J0 if J is None else tuple(tuple(float(v) for v in row) for row in J)
+        self.Sigma_hat = sigma_from_J(self.J_hat)
+
+    def update(self, B3, B44, dt: float) -> None:
+        """Advance P̂ by one step of length Δt with B held over the step (no-op if adaptation is off)."""
+        gains = self.gains
+        if not gains.enabled or dt <= 0.0:
+            return
+        gJ, gm, lam = gains.gamma_inertia, gains.gamma_mass, gains.leakage
+        G = tuple(tuple(gJ * B3[i][j] for j in range(3)) for i in range(3))
+        g44 = gm * B44
+        if lam > 0.0:
+            Si = np.linalg.inv(np.array(self.Sigma_hat))
+            G = tuple(tuple(G[i][j] + lam * (self._Sigma0_inv[i][j] - Si[i][j]) for j in range(3))
+                      for i in range(3))
+            g44 += lam * (1.0 / self.m0 - 1.0 / self.m_hat)
+        if gJ != 0.0 or lam > 0.0:
+            S = retraction_step_sigma(self.Sigma_hat, G, dt)
+            # Exact arithmetic keeps S ≻ 0; in floating point an absurd ΓΔt can cancel it away, and
+            # then the last good estimate is kept (physical consistency is a guarantee, not a hope).
+            if is_pd3(S):
+                S = self._bound_sigma(S)
+                self.Sigma_hat = S
+                self.J_hat = J_from_sigma(S)
+            else:
+                self.rejected_steps += 1
+        if g44 != 0.0:
+            lo, hi = gains.mass_bounds
+            m = retraction_step_mass(self.m_hat, g44, dt)
+            if m > 0.0 and math.isfinite(m):
+                self.m_hat = min(max(m, lo), hi)
+            else:
+                self.rejected_steps += 1
+
+    def _bound_sigma(self, S):
+        """Keep the eigenvalues of Σ̂ inside ``inertia_eig_bounds`` (this also keeps Σ̂ well conditioned).
+
+        Cheap sufficient test first: for S ≻ 0, λmax ≤ tr S and λmin ≥ det S / (tr S)²; only when that
+        cannot vouch for the bounds is S decomposed and its eigenvalues clipped.
+        """
+        lo, hi = self.gains.inertia_eig_bounds
+        t = S[0][0] + S[1][1] + S[2][2]
+        (a, b, c), (_, e, f), (_, _, i) = S
+        d = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c)
+        if t <= hi and d >= lo * t * t:
+            return S
+        w, V = np.linalg.eigh(np.array(S))
+        self.bounded_steps += 1
+        Sb = (V * np.clip(w, lo, hi)) @ V.T
+        Sb = 0.5 * (Sb + Sb.T)
+        return tuple(tuple(float(v) for v in row) for row in Sb)
+
+    @property
+    def estimate(self) -> Estimate:
+        return Estimate(self.m_hat, self.J_hat)
+
+    def P_hat(self):
+        P = np.zeros((4, 4))
+        P[:3, :3] = self.Sigma_hat
+        P[3, 3] = self.m_hat
+        return P
+
+    def eigenvalues(self):
+        """Eigenvalues of P̂, ascending (all > 0 by construction)."""
+        return np.sort(np.concatenate([np.linalg.eigvalsh(np.array(self.Sigma_hat)), [self.m_hat]]))
+
+    def divergence(self, P_true) -> float:
+        """D(P || P̂) of eq 15 given the true P."""
+        return bregman_divergence(P_true, self.P_hat())
+
+    def scaled_divergence(self, P_true) -> float:
+        """The Lyapunov term of V̂ with E11 gains: D_Σ/γ_J + D_m/γ_m (blocks separate since P is block diagonal)."""
+        P_true = np.asarray(P_true, float)
+        g = self.gains
+        d_sigma = bregman_divergence(P_true[:3, :3], np.array(self.Sigma_hat))
+        m, mh = P_true[3, 3], self.m_hat
+        d_m = math.log(mh / m) + m / mh - 1.0
+        return (d_sigma / g.gamma_inertia if g.gamma_inertia > 0 else 0.0) + \
+               (d_m / g.gamma_mass if g.gamma_mass > 0 else 0.0)

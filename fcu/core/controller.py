@@ -1,0 +1,70 @@
+"""One control step: geometric control (eqs 17-18) -> adaptive update (eq 40) -> mixer.
+
+Pure: the caller supplies the state, the reference sample and Δt; nothing here reads a clock or a socket.
+The control law uses the estimate held *before* the update, and the update uses B from this step's errors,
+i.e. an explicit (forward) discretisation of the coupled continuous-time system.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .adaptive_law import (AdaptiveGains, B_inertia_block, B_mass_entry, NaturalAdaptiveLaw, Z_vector,
+                           e1_e2)
+from .geometric_control import Gains, TrackingResult, geometric_control
+from .linalg import quat_to_R
+from .mixer import MixerOutput, QuadXMixer
+
+
+class StepOutput(NamedTuple):
+    tracking: TrackingResult
+    e1: tuple
+    e2: tuple
+    B3: tuple
+    B44: float
+    mix: MixerOutput
+    m_hat: float  # estimate used by this step's control law
+    J_hat: tuple
+    finite: bool  # False if anything non-finite appeared (then the motors got zero and adaptation froze)
+
+
+class AdaptiveGeometricController:
+    """Lee's geometric controller with the natural adaptive law and a quad-X mixer."""
+
+    def __init__(self, gains: Gains, adaptive: AdaptiveGains, m0: float, J0, mixer: QuadXMixer, g: float = 9.81):
+        self.gains = gains
+        self.g = float(g)
+        self.law = NaturalAdaptiveLaw(m0, J0, adaptive)
+        self.mixer = mixer
+        self.nonfinite_steps = 0
+
+    @classmethod
+    def from_config(cls, cfg):
+        gains = Gains(*(cfg[f"fcu.gains.{k}"] for k in ("kx", "kv", "kR", "kW", "c1", "c2")))
+        ad = AdaptiveGains(cfg["fcu.adaptation.enabled"], cfg["fcu.adaptation.gamma_mass"],
+                           cfg["fcu.adaptation.gamma_inertia"], cfg["fcu.adaptation.leakage"],
+                           tuple(cfg["fcu.adaptation.mass_bounds"]), tuple(cfg["fcu.adaptation.inertia_eig_bounds"]))
+        return cls(gains, ad, cfg["fcu.initial_estimate.mass"], cfg["fcu.initial_estimate.inertia"],
+                   QuadXMixer.from_config(cfg), cfg["world.gravity"])
+
+    def step(self, x, v, q, Omega, ref, dt: float, adapt: bool = True) -> StepOutput:
+        """State: x, v NED (m, m/s), q unit quaternion w-x-y-z (FRD -> NED), Ω body FRD (rad/s)."""
+        law = self.law
+        m_hat, J_hat = law.m_hat, law.J_hat
+        R = quat_to_R(q)
+        tr = geometric_control(x, v, R, Omega, ref, m_hat, J_hat, self.gains, self.g)
+        g = self.gains
+        e1, e2 = e1_e2(tr.e_x, tr.e_v, tr.e_R, tr.e_W, g.c1, g.c2, law.m0)
+        Z = Z_vector(Omega, tr.alpha, e2)
+        B3 = B_inertia_block(Z)
+        B44 = B_mass_entry(e1, ref.a, self.g)
+        finite = math.isfinite(tr.f + tr.M[0] + tr.M[1] + tr.M[2] + B44 + Z[0] + Z[1] + Z[2] + Z[3] + Z[4] + Z[5])
+        if finite:
+            mix = self.mixer.mix(tr.f, tr.M)
+            if adapt:
+                law.update(B3, B44, dt)
+        else:
+            # Freeze the estimate and cut the motors: the daemon raises the failsafe.
+            self.nonfinite_steps += 1
+            mix = self.mixer.mix(math.nan, (0.0, 0.0, 0.0))
+        return StepOutput(tr, e1, e2, B3, B44, mix, m_hat, J_hat, finite)

@@ -1,0 +1,91 @@
+"""Reference trajectories: desired position and its derivatives up to snap, and desired heading.
+
+Every reference implements ``sample(t) -> RefSample`` for trajectory time t (s). Positions are NED (m);
+yaw ψ is the heading about +z (down), so b1d = (cos ψ, sin ψ, 0) in NED. The geometric controller needs
+jerk and snap to build Ωd and Ω̇d analytically (errata E12), and ψ̇, ψ̈ for the derivatives of b1d.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Protocol
+
+ZERO3 = (0.0, 0.0, 0.0)
+
+
+class RefSample(NamedTuple):
+    """Desired flat outputs at one instant (NED, SI)."""
+
+    x: tuple  # position, m
+    v: tuple  # velocity, m/s
+    a: tuple  # acceleration, m/s²
+    j: tuple  # jerk, m/s³
+    s: tuple  # snap, m/s⁴
+    yaw: float  # ψ, rad
+    yaw_rate: float  # ψ̇, rad/s
+    yaw_acc: float  # ψ̈, rad/s²
+
+    def b1d(self):
+        """Desired heading direction b1d and its first two time derivatives (NED)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        r, ra = self.yaw_rate, self.yaw_acc
+        b1 = (c, s, 0.0)
+        b1_dot = (-s * r, c * r, 0.0)
+        b1_ddot = (-s * ra - c * r * r, c * ra - s * r * r, 0.0)
+        return b1, b1_dot, b1_ddot
+
+
+class Reference(Protocol):
+    def sample(self, t: float) -> RefSample: ...
+
+
+class Lissajous:
+    """The seed's eq 41 generalised: x_d,i(t) = c_i + A_i sin(ω_i t + φ_i), ψ_d(t) = ψ0 + ψ̇ t.
+
+    The seed uses c = 0, A = (1, 1, 1), ω = (1/10, 1/10, 1/15), φ = (0, π/2, π/4), ψ0 = 0, ψ̇ = -1/10.
+    All derivatives are analytic.
+    """
+
+    def __init__(self, center=ZERO3, amplitude=(1.0, 1.0, 1.0), frequency=(0.1, 0.1, 1 / 15),
+                 phase=(0.0, math.pi / 2, math.pi / 4), yaw0=0.0, yaw_rate=-0.1):
+        self.center = tuple(float(c) for c in center)
+        self.amplitude = tuple(float(a) for a in amplitude)
+        self.frequency = tuple(float(w) for w in frequency)
+        self.phase = tuple(float(p) for p in phase)
+        self.yaw0 = float(yaw0)
+        self.yaw_rate = float(yaw_rate)
+
+    def sample(self, t: float) -> RefSample:
+        x, v, a, j, s = [], [], [], [], []
+        for c, A, w, p in zip(self.center, self.amplitude, self.frequency, self.phase):
+            sn, cs = math.sin(w * t + p), math.cos(w * t + p)
+            w2 = w * w
+            x.append(c + A * sn)
+            v.append(A * w * cs)
+            a.append(-A * w2 * sn)
+            j.append(-A * w2 * w * cs)
+            s.append(A * w2 * w2 * sn)
+        return RefSample(tuple(x), tuple(v), tuple(a), tuple(j), tuple(s),
+                         self.yaw0 + self.yaw_rate * t, self.yaw_rate, 0.0)
+
+
+class Hover:
+    """Constant position and heading."""
+
+    def __init__(self, position=ZERO3, yaw=0.0):
+        self._sample = RefSample(tuple(float(p) for p in position), ZERO3, ZERO3, ZERO3, ZERO3,
+                                 float(yaw), 0.0, 0.0)
+
+    def sample(self, t: float) -> RefSample:
+        return self._sample
+
+
+def reference_from_config(cfg) -> Reference:
+    """Build the scenario's reference from `scenario.trajectory.*` keys."""
+    kind = cfg["scenario.trajectory.type"]
+    if kind == "lissajous":
+        return Lissajous(cfg["scenario.trajectory.center"], cfg["scenario.trajectory.amplitude"],
+                         cfg["scenario.trajectory.frequency"], cfg["scenario.trajectory.phase"],
+                         cfg["scenario.trajectory.yaw0"], cfg["scenario.trajectory.yaw_rate"])
+    if kind == "hover":
+        return Hover(cfg["scenario.trajectory.center"], cfg["scenario.trajectory.yaw0"])
+    raise ValueError(f"scenario.trajectory.type: unknown trajectory {kind!r}")
