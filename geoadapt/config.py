@@ -316,9 +316,12 @@ def _check_cross(flat: Mapping[str, Any], check: Check) -> None:
     elif check.op == "within":
         ok, want = b[0] <= a <= b[1], f"within {check.other} {_show(b)}"
     elif check.op == "eigs_within":
-        eig = _eigvalsh3(a)
+        # Bounds apply to Σ = ½ tr(J) 1 - J, the inertia block of P̂ (what the adaptive law keeps bounded).
+        h = 0.5 * (a[0][0] + a[1][1] + a[2][2])
+        sigma = tuple(tuple((h if i == j else 0.0) - a[i][j] for j in range(3)) for i in range(3))
+        eig = _eigvalsh3(sigma)
         ok = b[0] <= eig[0] and eig[2] <= b[1]
-        want = f"have eigenvalues within {check.other} {_show(b)}"
+        want = f"have Σ = ½tr(J)1 - J eigenvalues within {check.other} {_show(b)}"
         a = eig
     else:
         raise AssertionError(f"unhandled check op {check.op}")

@@ -198,7 +198,7 @@ SCHEMA: tuple[Key, ...] = (
         "fcu.adaptation.inertia_eig_bounds",
         FLOATS,
         (1e-5, 100.0),
-        "[min, max] allowed for the principal moments (eigenvalues) of Ĵ.",
+        "[min, max] for the eigenvalues of Σ̂ = ½tr(Ĵ)1 − Ĵ, the inertia block of P̂ (each is ½(J_j + J_k − J_i) in principal axes); keeps the estimate physically consistent with margin.",
         "kg·m²",
         gt=0.0,
         length=2,
