@@ -1,0 +1,163 @@
+"""``gcs record OUT.mcap``: record every telemetry key of an instance to a Foxglove-compatible MCAP file.
+
+One channel per zenoh key (topic = the key), ``ros2msg`` schemas with the ``.msg`` text, ``cdr`` messages,
+log_time = receive time (ns since the epoch), publish_time = the message's ``timestamp`` (vehicle µs) in ns.
+Stops at SIGINT/SIGTERM, after ``--duration`` seconds, or once nothing arrived for ``--until-quiet`` seconds
+(counted from the first message), and always finishes the file and closes the session.
+
+In-process use (scenario runner): ``record_to_mcap(session_or_config, path, stop_event, key_expr)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from gcs_tools.mcap_io import TelemetryMcapWriter
+from geoadapt.telemetry.keys import all_keys
+from geoadapt.telemetry.publisher import TelemetrySubscriber
+from geoadapt.telemetry.session import add_connection_arguments, open_session, tool_config_from_args
+
+DRAIN_PERIOD_S = 0.02
+
+
+@dataclass
+class RecordStats:
+    path: str
+    messages: int = 0
+    counts: dict[str, int] = field(default_factory=dict)
+    dropped: int = 0          # samples evicted from the subscriber queue before they could be written
+    duration_s: float = 0.0
+    stopped_by: str = ""      # "stop_event", "duration", "until_quiet", "no_session"
+
+
+def record_to_mcap(
+    session_or_config: zenoh.Session | zenoh.Config | dict[str, Any],
+    path: str | Path,
+    stop_event: threading.Event,
+    key_expr: str | None = None,
+    *,
+    instance: int = 0,
+    duration: float | None = None,
+    until_quiet: float | None = None,
+    connect_timeout: float | None = None,
+    compression: str = "zstd",
+) -> RecordStats:
+    """Record ``key_expr`` (default ``geoadapt/<instance>/**``) to ``path`` until ``stop_event`` is set,
+    ``duration`` s have passed, or (after the first sample) no sample arrived for ``until_quiet`` s.
+
+    Given a Session it is used and left open; given a Config (or config dict) a session is opened (retrying
+    until the router is up, ``connect_timeout`` s at most, None = until stopped) and always closed.
+    The MCAP file is always finished, also on errors. Returns counts per key.
+    """
+    key_expr = key_expr or all_keys(instance)
+    stats = RecordStats(path=str(path))
+    t0 = time.monotonic()
+    own_session = not isinstance(session_or_config, zenoh.Session)
+    if own_session:
+        session = open_session(session_or_config, timeout=connect_timeout, stop_event=stop_event)
+        if session is None:
+            stats.stopped_by = "stop_event" if stop_event.is_set() else "no_session"
+            stats.duration_s = time.monotonic() - t0
+            return stats
+    else:
+        session = session_or_config
+    writer = None
+    sub = None
+    try:
+        writer = TelemetryMcapWriter(path, compression=compression)
+        sub = TelemetrySubscriber(session, key_expr)
+        t_start = time.monotonic()
+        last_rx: float | None = None
+        while True:
+            batch = sub.drain()
+            now = time.monotonic()
+            for key, data, log_time in batch:
+                writer.write(key, data, log_time)
+            if batch:
+                last_rx = now
+            if stop_event.is_set():
+                stats.stopped_by = "stop_event"
+                break
+            if duration is not None and now - t_start >= duration:
+                stats.stopped_by = "duration"
+                break
+            if until_quiet is not None and last_rx is not None and now - last_rx >= until_quiet:
+                stats.stopped_by = "until_quiet"
+                break
+            stop_event.wait(DRAIN_PERIOD_S)
+        sub.close()
+        for key, data, log_time in sub.drain():  # whatever arrived before the undeclare
+            writer.write(key, data, log_time)
+    finally:
+        try:
+            if writer is not None:
+                writer.close()
+        finally:
+            if sub is not None:
+                sub.close()
+                stats.dropped = sub.dropped
+            if own_session:
+                session.close()
+    stats.counts = dict(writer.counts)
+    stats.messages = sum(stats.counts.values())
+    stats.duration_s = time.monotonic() - t0
+    return stats
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("record", help="record telemetry to an MCAP file (Foxglove-compatible)",
+                              description=__doc__.split("\n\n")[0].replace("``", ""))
+    p.add_argument("out", metavar="OUT.mcap", help="output file")
+    add_connection_arguments(p)
+    p.add_argument("--key", default=None, help="key expression (default geoadapt/<instance>/**)")
+    p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--until-quiet", type=float, default=None, help="stop once nothing arrived for S seconds")
+    p.add_argument("--connect-timeout", type=float, default=None, help="give up if the router is not up after S s")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    for name in ("duration", "until_quiet", "connect_timeout"):
+        v = getattr(args, name, None)
+        if v is not None and not v > 0:
+            print(f"gcs record: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
+            return 2
+    out = Path(args.out)
+    if not out.parent.exists():
+        print(f"gcs record: directory {out.parent} does not exist", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = {}
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        try:
+            cfg = tool_config_from_args(args)
+        except ValueError as exc:
+            print(f"gcs record: {exc}", file=sys.stderr)
+            return 2
+        print(f"gcs record: {cfg['connect']['endpoints'][0]} -> {out}", file=sys.stderr)
+        stats = record_to_mcap(cfg, out, stop, args.key, instance=args.instance, duration=args.duration,
+                               until_quiet=args.until_quiet, connect_timeout=args.connect_timeout,
+                               compression=args.compression)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if stats.stopped_by == "no_session":
+        print(f"gcs record: no router at {cfg['connect']['endpoints'][0]} (is the fcu running?)", file=sys.stderr)
+        return 1
+    print(f"gcs record: {stats.messages} messages on {len(stats.counts)} channels in {stats.duration_s:.1f} s "
+          f"({stats.stopped_by}), {stats.dropped} dropped -> {out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,268 @@
+"""Non-blocking telemetry publishing for a 500 Hz control loop, and a copying subscriber for tools.
+
+Why a queue and a thread: an isolated zenoh ``put()`` costs ~28 µs of the caller's CPU (it wakes zenoh's
+runtime threads with an eventfd write + futex wake), while back-to-back puts cost ~1 µs each
+(docs/transport-facts.md section 1.3). So :meth:`TelemetryPublisher.publish` only appends to a bounded
+deque (~0.2 µs); a background thread wakes about every ``period_s`` (2 ms), drains the deque and does the
+puts back to back with one declared publisher per key (congestion control DROP, batched, not express), so
+a slow or absent subscriber can never stall the caller. When the deque is full the oldest sample is
+dropped and counted in ``dropped``.
+
+Phase locking (measured, benchmarks/bench_telemetry.py): the drain thread needs the GIL, and when it holds
+it just as the control loop wakes up, the loop waits for a GIL hand-off (a thread wake-up, ~0.1 ms here):
+with a free-running 2 ms drain ~2.5 % more ticks were >100 µs late. So the thread times its drains to
+start ``quiet_s`` after the caller's latest publish (the caller is then sleeping until its next tick) and
+never in the second half of the caller's period, when the caller is about to wake: see :func:`drain_delay`.
+A sample is never held back longer than ~2 ``period_s`` (a caller that never pauses still gets drained).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Any, Callable
+
+import zenoh
+
+from geoadapt.telemetry.keys import split_key
+from geoadapt.telemetry.types import TOPIC_TYPES
+
+
+_monotonic_ns = time.monotonic_ns
+
+
+def drain_delay(since_s: float, period_s: float, quiet_s: float) -> float:
+    """Seconds the drain thread should still wait, given the time since the caller's latest publish (pure).
+
+    The caller is assumed to publish one burst per ``period_s`` and to sleep right after it. Wait until
+    ``quiet_s`` after its latest publish (draining mid-burst would fight it for the GIL); drain in the first
+    half of its period; never in the second half (its next wake-up is near: wait for its next burst instead);
+    and drain anyway once it is overdue by ``quiet_s`` (not periodic, or stopped: do not hold samples back).
+    """
+    if since_s < quiet_s:
+        return quiet_s - since_s
+    if since_s <= 0.5 * period_s or since_s >= period_s + quiet_s:
+        return 0.0
+    return period_s + quiet_s - since_s
+
+
+def cdr_encoding(key: str) -> zenoh.Encoding | None:
+    """``application/cdr;<schema name>`` for a known geoadapt key, else None."""
+    parts = split_key(key)
+    mt = TOPIC_TYPES.get(parts[1]) if parts else None
+    return zenoh.Encoding.APPLICATION_CDR.with_schema(mt.schema_name) if mt else None
+
+
+class TelemetryPublisher:
+    """Publishes ``payload_bytes`` on ``<prefix>/<topic>`` without ever blocking the caller.
+
+    ``prefix`` is e.g. ``geoadapt/0/fcu`` (see ``keys.daemon_prefix``). Thread model: ``publish`` may be called
+    from one thread (the control loop); the drain thread owns the zenoh publishers. ``close()`` flushes what is
+    queued, joins the thread (bounded by ``timeout``) and undeclares the publishers; it does not close the
+    session, which its owner must do.
+
+    Counters: ``dropped`` (samples discarded because the queue was full), ``published`` (puts done),
+    ``errors`` (puts that raised, e.g. after the session closed), ``last_error``.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        prefix: str,
+        *,
+        maxlen: int = 8192,
+        period_s: float = 0.002,
+        quiet_s: float = 100e-6,
+        congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.DROP,
+        priority: zenoh.Priority = zenoh.Priority.DATA,
+    ):
+        if maxlen < 1:
+            raise ValueError("maxlen must be >= 1")
+        if not period_s > 0:
+            raise ValueError("period_s must be > 0")
+        if not 0 <= quiet_s < period_s / 2:
+            raise ValueError("quiet_s must be >= 0 and < period_s / 2")
+        self._session = session
+        self.prefix = prefix.rstrip("/")
+        self.maxlen = maxlen
+        self.period_s = period_s
+        self.quiet_s = quiet_s
+        self._last_ns = 0
+        self._cc = congestion_control
+        self._priority = priority
+        self._queue: deque[tuple[str, Any]] = deque(maxlen=maxlen)
+        self._publishers: dict[str, Any] = {}
+        self._declare_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._closed = False
+        self.dropped = 0
+        self.published = 0
+        self.errors = 0
+        self.last_error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=f"telemetry {self.prefix}", daemon=True)
+        self._thread.start()
+
+    # --- caller side (hot path) -------------------------------------------------------------------
+    def publish(self, topic: str, payload: bytes) -> None:
+        """Queue ``payload`` for ``<prefix>/<topic>``. O(1), never blocks, never raises for a full queue."""
+        q = self._queue
+        if len(q) == self.maxlen:  # the append below evicts the oldest sample (may over-count by one if the
+            self.dropped += 1      # drain thread pops between this check and the append: no lock on the hot path)
+        q.append((topic, payload))
+        self._last_ns = _monotonic_ns()  # lets the drain thread phase-lock to the caller's bursts
+
+    def flush(self) -> None:
+        """Drain now instead of at the next phase-locked slot (costs the caller one thread wake-up, ~25 µs here)."""
+        self._wake.set()
+
+    @property
+    def queued(self) -> int:
+        return len(self._queue)
+
+    def declare(self, topics: list[str] | tuple[str, ...]) -> None:
+        """Declare the zenoh publishers for ``topics`` up front (otherwise on first publish, in the thread)."""
+        for t in topics:
+            self._publisher(t)
+
+    def matching(self, topics: list[str] | tuple[str, ...]) -> bool:
+        """True when every topic's publisher has a matching subscriber (declares them if needed)."""
+        return all(self._publisher(t).matching_status.matching for t in topics)
+
+    # --- drain thread -----------------------------------------------------------------------------
+    def _publisher(self, topic: str) -> Any:
+        pub = self._publishers.get(topic)
+        if pub is not None:
+            return pub
+        with self._declare_lock:  # declare() / matching() may run on the caller's thread meanwhile
+            pub = self._publishers.get(topic)
+            if pub is not None:
+                return pub
+            key = f"{self.prefix}/{topic}"
+            kwargs: dict[str, Any] = {"congestion_control": self._cc, "priority": self._priority, "express": False}
+            enc = cdr_encoding(key)
+            if enc is not None:
+                kwargs["encoding"] = enc
+            pub = self._session.declare_publisher(key, **kwargs)
+            self._publishers[topic] = pub
+            return pub
+
+    def _drain(self) -> None:
+        popleft = self._queue.popleft
+        while True:
+            try:
+                topic, payload = popleft()
+            except IndexError:
+                return
+            try:
+                self._publisher(topic).put(payload)
+                self.published += 1
+            except Exception as exc:  # noqa: BLE001 - telemetry must never take the daemon down
+                self.errors += 1
+                self.last_error = exc
+
+    def _run(self) -> None:
+        wait, clear, queue = self._wake.wait, self._wake.clear, self._queue
+        period, quiet = self.period_s, self.quiet_s
+        max_hold_ns = int(2 * period * 1e9)  # a caller that never pauses (lockstep flat out) must not starve us
+        last_drain = _monotonic_ns()
+        while not self._stopping:
+            now = _monotonic_ns()
+            since = (now - self._last_ns) * 1e-9
+            if queue:
+                delay = 0.0 if now - last_drain >= max_hold_ns else drain_delay(since, period, quiet)
+            else:  # drained: sleep until just after the caller's next expected burst (or poll if it is idle)
+                delay = period + quiet - since if since < period + quiet else period
+            if delay > 0:
+                if wait(delay):  # flush() or close(): drain now, whatever the phase
+                    clear()
+                    self._drain()
+                    last_drain = _monotonic_ns()
+                continue
+            self._drain()
+            last_drain = _monotonic_ns()
+        self._drain()  # flush what was queued before close()
+
+    # --- lifecycle --------------------------------------------------------------------------------
+    def close(self, timeout: float = 0.5) -> bool:
+        """Flush, stop and join the drain thread, undeclare publishers. Returns False if the thread did not
+        finish within ``timeout`` (it is a daemon thread; publishers are then left to the session's close)."""
+        if self._closed:
+            return True
+        self._closed = True
+        self._stopping = True
+        self._wake.set()
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            return False
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:  # noqa: BLE001 - the session may already be closed
+                pass
+        self._publishers.clear()
+        return True
+
+    def __enter__(self) -> "TelemetryPublisher":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class TelemetrySubscriber:
+    """Subscribes ``key_expr`` and copies every sample as ``(key, payload bytes, recv_time)`` into a deque.
+
+    The callback runs on a zenoh-owned Python thread and does only the copy (docs/transport-facts.md 1.4.8);
+    ``recv_time`` comes from ``clock`` (default ``time.time_ns``: wall-clock ns, what MCAP ``log_time`` uses).
+    When ``maxlen`` samples are waiting the oldest is evicted and counted in ``dropped``.
+    Read with :meth:`drain` (everything so far, oldest first). Close with :meth:`close` (or close the session).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key_expr: str,
+        *,
+        maxlen: int = 1_000_000,
+        clock: Callable[[], int] = time.time_ns,
+    ):
+        self.key_expr = key_expr
+        self.maxlen = maxlen
+        self._queue: deque[tuple[str, bytes, int]] = deque(maxlen=maxlen)
+        self.received = 0
+        self.dropped = 0
+        self.errors = 0
+        self.last_error: BaseException | None = None
+        q, append = self._queue, self._queue.append
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                if len(q) == maxlen:
+                    self.dropped += 1
+                append((str(sample.key_expr), sample.payload.to_bytes(), clock()))
+                self.received += 1
+            except Exception as exc:  # noqa: BLE001 - record, never raise into zenoh
+                self.errors += 1
+                self.last_error = exc
+
+        self._sub = session.declare_subscriber(key_expr, on_sample)
+
+    def drain(self) -> list[tuple[str, bytes, int]]:
+        out = []
+        popleft = self._queue.popleft
+        while True:
+            try:
+                out.append(popleft())
+            except IndexError:
+                return out
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:  # noqa: BLE001 - already undeclared / session closed
+            pass

@@ -1,0 +1,271 @@
+"""End to end: synthetic fcu (router) + plant (peer) processes at 500 Hz for 5 s -> `gcs record` -> MCAP -> `gcs plot`;
+`gcs telemetry` plain output; SIGINT closes a recording cleanly; plot functions on plain arrays."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gcs_tools import plot, record, telemetry_view
+from gcs_tools.mcap_io import TelemetryMcapWriter, iter_messages, load_topics, summary
+from geoadapt.telemetry.keys import split_key
+from geoadapt.telemetry.synthetic import encoded, free_port_base, read_event, sample, spawn
+from geoadapt.telemetry.types import TOPIC_TYPES
+
+RATE = 500
+COUNT = 2500  # 5 s
+
+
+def _parse(module, argv):
+    parser = argparse.ArgumentParser(prog="gcs")
+    sub = parser.add_subparsers()
+    module.register(sub)
+    return parser.parse_args(argv)
+
+
+def _cleanup(*procs):
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.terminate()
+    for p in procs:
+        if p is None:
+            continue
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        if p.stdout:
+            p.stdout.close()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """`gcs record` (in a thread, as a client) of 2500 ticks of every topic from the two synthetic daemons."""
+    out = tmp_path_factory.mktemp("rec") / "run.mcap"
+    port_base = free_port_base()
+    args = _parse(record, ["record", str(out), "--port-base", str(port_base), "--until-quiet", "0.6",
+                           "--duration", "40"])
+    result = {}
+    rec = threading.Thread(target=lambda: result.setdefault("rc", record.run(args)))
+    fcu = plant = None
+    try:
+        rec.start()  # before the router exists: the recorder retries until it is up
+        fcu = spawn("fcu", port_base, "--rate", str(RATE), "--count", str(COUNT), "--wait-match", "15", "--linger", "1")
+        plant = spawn("plant", port_base, "--rate", str(RATE), "--count", str(COUNT), "--wait-match", "15")
+        events = {}
+        for name, p in (("fcu", fcu), ("plant", plant)):
+            assert read_event(p)["event"] == "ready"
+            events[name] = read_event(p, timeout=20)
+            assert events[name] == {"event": "matched", "ok": True}, name
+        for name, p in (("fcu", fcu), ("plant", plant)):
+            done = read_event(p, timeout=30)
+            assert done["event"] == "done" and done["ticks"] == COUNT and done["dropped"] == 0, done
+        rec.join(45)
+        assert not rec.is_alive()
+        assert result["rc"] == 0
+    finally:
+        _cleanup(fcu, plant)
+        rec.join(45)
+    return out
+
+
+def test_every_channel_with_ros2msg_schema_and_cdr(recording):
+    s = summary(recording)
+    assert set(s) == {f"geoadapt/0/{t}" for t in TOPIC_TYPES}
+    for key, ch in s.items():
+        mt = TOPIC_TYPES[split_key(key)[1]]
+        assert ch["schema"] == mt.schema_name
+        assert ch["schema_encoding"] == "ros2msg" and ch["message_encoding"] == "cdr"
+    # the schema data is the .msg text itself
+    from mcap.reader import make_reader
+
+    with open(recording, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"   # Foxglove's ROS 2 profile
+        summ = reader.get_summary()
+    for sch in summ.schemas.values():
+        assert sch.data.decode() == next(t.msg_text for t in TOPIC_TYPES.values() if t.schema_name == sch.name)
+
+
+def test_at_least_99_9_percent_recorded_and_values_exact(recording):
+    counts = {}
+    last_seq = {}
+    t_lo, t_hi = time.time_ns() - 120 * 10**9, time.time_ns()
+    for key, schema_name, log_time, publish_time, data in iter_messages(recording):
+        topic = split_key(key)[1]
+        mt = TOPIC_TYPES[topic]
+        decoded = mt.decode(data)
+        seq = decoded["timestamp"] * RATE // 1_000_000
+        assert publish_time == decoded["timestamp"] * 1000          # vehicle µs -> ns
+        assert t_lo <= log_time <= t_hi                             # receive wall time
+        assert seq > last_seq.get(key, -1)                          # in order, no duplicates
+        last_seq[key] = seq
+        counts[key] = counts.get(key, 0) + 1
+        want = sample(topic, seq, RATE, COUNT / RATE / 2)
+        assert data == encoded(topic, seq, RATE, COUNT / RATE / 2)  # byte-exact
+        for f in mt.fields:                                         # and value-exact after decoding
+            if f.name == "version":
+                continue
+            w = want[f.name] if f.count else [want[f.name]]
+            g = decoded[f.name] if f.count else [decoded[f.name]]
+            for a, b in zip(w, g):
+                if f.type == "float32":
+                    a = float(np.float32(a))
+                if isinstance(a, float) and math.isnan(a):
+                    assert math.isnan(b)
+                else:
+                    assert a == b, (key, f.name, seq)
+    assert len(counts) == len(TOPIC_TYPES)
+    for key, n in counts.items():
+        assert n >= 0.999 * COUNT, (key, n)
+
+
+def test_load_topics_columns(recording):
+    data = load_topics(recording)
+    assert data["_errors"]["count"][0] == 0
+    st = data["fcu/state"]
+    assert st["position"].shape[1] == 3 and st["q"].shape[1] == 4
+    assert np.all(np.diff(st["_t"]) > 0) and st["_t"][0] == pytest.approx(0.0, abs=0.01)
+    assert data["plant/inertia"]["mass"].min() == 4.0 and data["plant/inertia"]["mass"].max() == 4.5
+
+
+def test_gcs_plot_writes_pngs(recording, tmp_path):
+    out = tmp_path / "figs"
+    assert plot.run(_parse(plot, ["plot", str(recording), "--out", str(out)])) == 0
+    files = sorted(p.name for p in out.iterdir())
+    assert files == ["divergence.png", "errors.png", "estimate.png", "position.png", "timing.png"]
+    for p in out.iterdir():
+        blob = p.read_bytes()
+        assert blob[:8] == b"\x89PNG\r\n\x1a\n" and len(blob) > 10_000
+
+
+def test_gcs_plot_bad_input(tmp_path):
+    assert plot.run(_parse(plot, ["plot", str(tmp_path / "missing.mcap"), "--out", str(tmp_path)])) == 2
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file")
+    assert plot.run(_parse(plot, ["plot", str(junk), "--out", str(tmp_path)])) == 1
+    empty = tmp_path / "empty.mcap"
+    TelemetryMcapWriter(empty).close()
+    assert plot.run(_parse(plot, ["plot", str(empty), "--out", str(tmp_path / "e")])) == 1
+
+
+def test_writer_keeps_unknown_keys_and_instances_apart(tmp_path):
+    path = tmp_path / "mixed.mcap"
+    with TelemetryMcapWriter(path) as w:
+        w.write("other/thing", b"\x01\x02", 10)
+        for seq in range(3):
+            w.write("geoadapt/1/fcu/timing", encoded("fcu/timing", seq), 100 + seq)
+            w.write("geoadapt/2/fcu/timing", encoded("fcu/timing", seq + 10), 200 + seq)
+    s = summary(path)
+    assert s["other/thing"]["schema"] is None and s["other/thing"]["messages"] == 1
+    assert load_topics(path)["fcu/timing"]["steps"].tolist() == [0, 1, 2]          # lowest instance by default
+    assert load_topics(path, 2)["fcu/timing"]["steps"].tolist() == [10, 11, 12]
+
+
+def test_gcs_telemetry_plain_output():
+    port_base = free_port_base()
+    fcu = plant = view = None
+    try:
+        fcu = spawn("fcu", port_base, "--rate", "100")
+        plant = spawn("plant", port_base, "--rate", "100")
+        assert read_event(fcu)["event"] == "ready" and read_event(plant)["event"] == "ready"
+        code = ("import argparse, sys\nfrom gcs_tools import telemetry_view\n"
+                "p = argparse.ArgumentParser(); telemetry_view.register(p.add_subparsers())\n"
+                f"a = p.parse_args(['telemetry', '--port-base', '{port_base}', '--duration', '1.2'])\n"
+                "sys.exit(a.func(a))\n")
+        view = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+        assert view.returncode == 0, view.stderr
+        lines = view.stdout.splitlines()
+        last = {}
+        for line in lines:
+            key, rate, hz, *rest = line.split()
+            assert hz == "Hz"
+            last[key] = (float(rate), " ".join(rest))
+        assert set(last) == {f"geoadapt/0/{t}" for t in TOPIC_TYPES}
+        for key, (rate, text) in last.items():
+            assert 50 < rate < 200, (key, rate)    # published at 100 Hz
+        assert "m_hat=" in last["geoadapt/0/fcu/estimate"][1]
+        assert "nav_state=14" in last["geoadapt/0/fcu/status"][1]
+    finally:
+        _cleanup(fcu, plant)
+
+
+def test_gcs_telemetry_no_router_is_a_clear_error():
+    args = _parse(telemetry_view, ["telemetry", "--port-base", str(free_port_base()), "--duration", "0.3"])
+    assert telemetry_view.run(args) == 1
+
+
+def test_record_sigint_finishes_the_file(tmp_path):
+    port_base = free_port_base()
+    out = tmp_path / "sig.mcap"
+    fcu = rec = None
+    try:
+        fcu = spawn("fcu", port_base, "--rate", "200")
+        assert read_event(fcu)["event"] == "ready"
+        code = ("import argparse, sys\nfrom gcs_tools import record\n"
+                "p = argparse.ArgumentParser(); record.register(p.add_subparsers())\n"
+                f"a = p.parse_args(['record', {str(out)!r}, '--port-base', '{port_base}'])\n"
+                "sys.exit(a.func(a))\n")
+        rec = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(1.2)
+        rec.send_signal(signal.SIGINT)
+        _, err = rec.communicate(timeout=10)
+        assert rec.returncode == 0, err
+        assert "stop_event" in err
+        s = summary(out)   # a finished file has a summary section
+        assert s["geoadapt/0/fcu/state"]["messages"] > 50
+    finally:
+        _cleanup(fcu, rec)
+
+
+# --- plot functions on plain arrays ---------------------------------------------------------------------------------
+
+def test_divergence_matches_closed_form_for_diagonal_inertia():
+    m, j = np.array([4.0, 2.0]), np.array([[0.08, 0.08, 0.14, 0, 0, 0], [0.1, 0.2, 0.25, 0, 0, 0]])
+    mh, jh = np.array([3.6, 2.0]), np.array([[0.07, 0.07, 0.13, 0, 0, 0], [0.1, 0.2, 0.25, 0, 0, 0]])
+    d = plot.divergence(m, j, mh, jh)
+
+    def closed(m, j, mh, jh):   # P, P_hat diagonal: sum log(b/a) + a/b - 1 over the 4 diagonal entries
+        sig = 0.5 * sum(j[:3]) - np.array(j[:3])
+        sigh = 0.5 * sum(jh[:3]) - np.array(jh[:3])
+        a, b = np.append(sig, m), np.append(sigh, mh)
+        return float(np.sum(np.log(b / a) + a / b - 1))
+
+    assert d[0] == pytest.approx(closed(m[0], j[0], mh[0], jh[0]), rel=1e-12)
+    assert d[0] > 0 and d[1] == pytest.approx(0.0, abs=1e-12)
+    # a full (non-diagonal) inertia: D >= 0, 0 only at equality, invariant to nothing but the truth
+    jf = np.array([[0.1, 0.12, 0.15, 0.01, -0.005, 0.002]])
+    assert plot.divergence([3.0], jf, [3.0], jf)[0] == pytest.approx(0.0, abs=1e-12)
+    assert plot.divergence([3.0], jf, [3.3], jf * 1.05)[0] > 0
+    # not positive definite (triangle inequality broken) -> NaN, not a number that looks right
+    assert np.isnan(plot.divergence([3.0], [[0.1, 0.1, 0.5, 0, 0, 0]], [3.0], jf)[0])
+
+
+def test_zero_order_hold():
+    out = plot.zero_order_hold([0.0, 1.0, 1.5, 2.0, 9.0], [1.0, 2.0], [10.0, 20.0])
+    assert np.isnan(out[0]) and out[1:].tolist() == [10.0, 10.0, 20.0, 20.0]
+
+
+def test_plot_functions_on_arrays(tmp_path):
+    t = np.linspace(0, 2, 50)
+    x = np.stack([np.sin(t), np.cos(t), t], axis=1)
+    files = [
+        plot.plot_position(t, x, t, x + 0.1, tmp_path / "p.png"),
+        plot.plot_errors(t, x, x * 0.1, tmp_path / "e.png"),
+        plot.plot_estimate(t, 4 + 0 * t, np.tile([0.08, 0.08, 0.14, 0, 0, 0], (50, 1)), tmp_path / "m.png"),
+        plot.plot_divergence(t, np.exp(-t), tmp_path / "d.png"),
+        plot.plot_timing(0.002 + 1e-5 * np.sin(t), tmp_path / "t.png", compute_s=1e-4 + 0 * t, nominal_s=0.002),
+    ]
+    for f in files:
+        assert f.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match=r"position: expected shape \(n, 3\)"):
+        plot.plot_position(t, x[:, :2], t, x, tmp_path / "bad.png")
