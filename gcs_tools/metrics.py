@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .plot import divergence
+
 
 
 @dataclass
@@ -32,29 +34,7 @@ class FlightLog:
 
     def divergence(self) -> np.ndarray:
         """D(P ‖ P̂) (seed eq 15) at every sample, from the truth and the estimate."""
-        return divergence_series(self.m_true, self.J_true, self.m_hat, self.J_hat)
-
-
-def _sigma_stack(Jb):
-    """Σ = ½tr(J)1 - J for a stack of J̄ rows [Jxx,Jyy,Jzz,Jxy,Jxz,Jyz]."""
-    Jb = np.asarray(Jb, float)
-    J = np.empty((len(Jb), 3, 3))
-    J[:, 0, 0], J[:, 1, 1], J[:, 2, 2] = Jb[:, 0], Jb[:, 1], Jb[:, 2]
-    J[:, 0, 1] = J[:, 1, 0] = Jb[:, 3]
-    J[:, 0, 2] = J[:, 2, 0] = Jb[:, 4]
-    J[:, 1, 2] = J[:, 2, 1] = Jb[:, 5]
-    tr = np.trace(J, axis1=1, axis2=2)
-    return 0.5 * tr[:, None, None] * np.eye(3) - J
-
-
-def divergence_series(m_true, J_true, m_hat, J_hat) -> np.ndarray:
-    """D(P ‖ P̂) = log(det P̂/det P) + tr(P̂⁻¹P) - 4 for stacks; separable since P is block diagonal."""
-    S, Sh = _sigma_stack(J_true), _sigma_stack(J_hat)
-    m, mh = np.asarray(m_true, float), np.asarray(m_hat, float)
-    d_sigma = np.linalg.slogdet(Sh)[1] - np.linalg.slogdet(S)[1] + \
-        np.trace(np.linalg.solve(Sh, S), axis1=1, axis2=2) - 3.0
-    d_m = np.log(mh / m) + m / mh - 1.0
-    return d_sigma + d_m
+        return divergence(self.m_true, self.J_true, self.m_hat, self.J_hat)
 
 
 def summarize(log: FlightLog, last_s: float = 10.0) -> dict:
@@ -71,6 +51,5 @@ def summarize(log: FlightLog, last_s: float = 10.0) -> dict:
         "true_mass_kg": float(log.m_true[-1]),
         "true_inertia": [float(v) for v in log.J_true[-1]],
         "min_eig_P_hat": float(log.min_eig_P_hat.min()),
-        "final_divergence": float(divergence_series(log.m_true[-1:], log.J_true[-1:], log.m_hat[-1:],
-                                                    log.J_hat[-1:])[0]),
+        "final_divergence": float(divergence(log.m_true[-1:], log.J_true[-1:], log.m_hat[-1:], log.J_hat[-1:])[0]),
     }

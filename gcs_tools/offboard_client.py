@@ -1,0 +1,279 @@
+"""A small PX4 offboard client on pymavlink: what MAVSDK's Action/Offboard/Telemetry plugins do, in one class.
+
+Everything here is plain PX4 protocol (protocol-facts.md): HEARTBEAT from the autopilot (compid 1),
+COMMAND_LONG + COMMAND_ACK with MAVSDK's retry rule, DO_SET_MODE with PX4 custom modes, a
+SET_POSITION_TARGET_LOCAL_NED stream in MAV_FRAME_LOCAL_NED with PX4's type_mask, PARAM_SET/READ, and
+NAMED_VALUE_FLOAT read-out. Nothing is specific to geoadapt's fcu: pointed at a PX4 SITL on the same
+ports it would fly it.
+
+Time: trajectories are evaluated on the **vehicle clock** (the largest `time_boot_ms` seen in the
+vehicle's messages), never the local clock, so a lockstep run at any speed sees the right setpoints.
+Frames: NED positions (m), yaw in rad about +z down.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")  # before importing mavutil: MAVLink 2 framing
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mav  # noqa: E402
+
+# PX4 custom modes (main, sub): protocol-facts §2.2
+PX4_MODES = {
+    "POSCTL": (3, 0),
+    "OFFBOARD": (6, 0),
+    "AUTO.TAKEOFF": (4, 2),
+    "AUTO.LOITER": (4, 3),
+    "HOLD": (4, 3),
+    "AUTO.LAND": (4, 6),
+    "AUTO.RTL": (4, 5),
+}
+MODE_NAMES = {(3, 0): "POSCTL", (6, 0): "OFFBOARD", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER",
+              (4, 6): "AUTO.LAND", (4, 5): "AUTO.RTL", (4, 4): "AUTO.MISSION", (1, 0): "MANUAL",
+              (2, 0): "ALTCTL", (7, 0): "STABILIZED"}
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}
+
+# type_mask bits (1 = ignore), protocol-facts §1.4
+IGNORE_POS, IGNORE_VEL, IGNORE_ACC = 0b111, 0b111000, 0b111000000
+IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
+ESTIMATE_NAMES = ("m_hat", "Jxx_hat", "Jyy_hat", "Jzz_hat", "Jxy_hat", "Jxz_hat", "Jyz_hat")
+
+
+class CommandError(RuntimeError):
+    def __init__(self, command, result, text=""):
+        self.command, self.result, self.text = command, result, text
+        name = RESULT_NAMES.get(result, str(result)) if result is not None else "TIMEOUT"
+        super().__init__(f"command {command} {name}" + (f": {text}" if text else ""))
+
+
+def decode_px4_mode(custom_mode: int) -> str:
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    if main != 4:
+        sub = 0
+    return MODE_NAMES.get((main, sub), f"UNKNOWN({main},{sub})")
+
+
+def offboard_url(instance: int = 0, host: str = "127.0.0.1") -> str:
+    """Where a PX4 (or the fcu) instance N sends its offboard-API link: udpin on 14540 + N."""
+    return f"udpin:{host}:{14540 + instance}"
+
+
+class OffboardClient:
+    """Connect, wait for the vehicle, arm, take off, stream setpoints, switch modes, land, read the estimate."""
+
+    def __init__(self, url: str, source_system: int = 255, source_component: int = 190,
+                 ack_timeout_s: float = 0.5, retries: int = 3):
+        self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                               dialect="common", autoreconnect=False)
+        self.ack_timeout_s, self.retries = ack_timeout_s, retries
+        self.target_system = None
+        self.vehicle_ms = 0  # vehicle clock, ms (largest time_boot_ms seen)
+        self.mode = None
+        self.armed = False
+        self.landed_state = 0
+        self.position = (math.nan,) * 3
+        self.velocity = (math.nan,) * 3
+        self.attitude_q = (1.0, 0.0, 0.0, 0.0)
+        self.estimate: dict[str, float] = {}
+        self.statustext: list[str] = []
+        self.params: dict[str, float] = {}
+        self._acks: dict[int, tuple] = {}
+        self._last_hb_sent = 0.0
+
+    # ---- receive ---------------------------------------------------------------------------------------
+    def _handle(self, m) -> None:
+        t = m.get_type()
+        if t == "BAD_DATA":
+            return
+        if t == "HEARTBEAT":
+            if m.get_srcComponent() == 1 and m.autopilot != mav.MAV_AUTOPILOT_INVALID:
+                self.target_system = m.get_srcSystem()
+                self.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                if m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                    self.mode = decode_px4_mode(m.custom_mode)
+            return
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None and t in ("LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION",
+                                    "GLOBAL_POSITION_INT", "NAMED_VALUE_FLOAT", "POSITION_TARGET_LOCAL_NED"):
+            self.vehicle_ms = max(self.vehicle_ms, tb)
+        if t == "LOCAL_POSITION_NED":
+            self.position, self.velocity = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+        elif t == "ATTITUDE_QUATERNION":
+            self.attitude_q = (m.q1, m.q2, m.q3, m.q4)
+        elif t == "EXTENDED_SYS_STATE":
+            self.landed_state = m.landed_state
+        elif t == "NAMED_VALUE_FLOAT":
+            name = m.name.decode() if isinstance(m.name, bytes) else m.name
+            self.estimate[name.rstrip("\x00")] = m.value
+        elif t == "COMMAND_ACK":
+            self._acks[m.command] = (m.result, time.monotonic())
+        elif t == "STATUSTEXT":
+            text = m.text.decode(errors="replace") if isinstance(m.text, bytes) else m.text
+            self.statustext.append(text.rstrip("\x00"))
+        elif t == "PARAM_VALUE":
+            pid = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
+            self.params[pid.rstrip("\x00")] = m.param_value
+
+    def pump(self, duration_s: float = 0.0) -> None:
+        """Read everything pending (and keep reading for duration_s wall seconds); send our 1 Hz heartbeat."""
+        end = time.monotonic() + duration_s
+        while True:
+            now = time.monotonic()
+            if now - self._last_hb_sent >= 1.0:
+                self._last_hb_sent = now
+                self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+            m = self.conn.recv_match(blocking=True, timeout=max(0.0, min(0.01, end - now)))
+            if m is not None:
+                self._handle(m)
+                while True:  # drain without blocking
+                    m = self.conn.recv_match(blocking=False)
+                    if m is None:
+                        break
+                    self._handle(m)
+            if time.monotonic() >= end:
+                return
+
+    def wait_vehicle(self, timeout_s: float = 10.0) -> int:
+        """Block until an autopilot heartbeat (compid 1) and a vehicle timestamp have been seen."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.pump(0.05)
+            if self.target_system is not None and self.mode is not None:
+                return self.target_system
+        raise TimeoutError(f"no autopilot heartbeat within {timeout_s} s")
+
+    @property
+    def vehicle_time_s(self) -> float:
+        return self.vehicle_ms / 1000.0
+
+    def wait_vehicle_time(self, t_s: float, timeout_s: float = 30.0) -> None:
+        end = time.monotonic() + timeout_s
+        while self.vehicle_time_s < t_s:
+            if time.monotonic() > end:
+                raise TimeoutError(f"vehicle clock did not reach {t_s} s (at {self.vehicle_time_s} s)")
+            self.pump(0.002)
+
+    # ---- commands --------------------------------------------------------------------------------------
+    def command(self, command: int, *params: float, accept=(mav.MAV_RESULT_ACCEPTED,)) -> int:
+        """COMMAND_LONG to the autopilot with MAVSDK's rule (0.5 s timeout, 3 retries, confirmation++)."""
+        p = list(params) + [math.nan] * (7 - len(params))
+        for confirmation in range(self.retries + 1):
+            self._acks.pop(command, None)
+            n_text = len(self.statustext)
+            self.conn.mav.command_long_send(self.target_system or 1, 1, command, confirmation, *p)
+            end = time.monotonic() + self.ack_timeout_s
+            while time.monotonic() < end:
+                self.pump(0.005)
+                if command in self._acks:
+                    result = self._acks[command][0]
+                    if result == mav.MAV_RESULT_IN_PROGRESS:
+                        end = time.monotonic() + self.ack_timeout_s
+                        continue
+                    if result in accept:
+                        return result
+                    raise CommandError(command, result, "; ".join(self.statustext[n_text:]))
+        raise CommandError(command, None)
+
+    def arm(self) -> None:
+        self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def disarm(self, force: bool = False) -> None:
+        self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else math.nan)
+
+    def set_mode(self, name: str) -> None:
+        main, sub = PX4_MODES[name.upper()]
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        self.command(mav.MAV_CMD_DO_SET_MODE, float(base), float(main), float(sub))
+
+    def wait_mode(self, name: str, timeout_s: float = 5.0) -> None:
+        end = time.monotonic() + timeout_s
+        while self.mode != name:
+            if time.monotonic() > end:
+                raise TimeoutError(f"mode is {self.mode}, not {name}, after {timeout_s} s")
+            self.pump(0.01)
+
+    def takeoff(self, altitude_m: float | None = None) -> None:
+        """MAVSDK's way on PX4: set MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN params."""
+        if altitude_m is not None:
+            self.set_param("MIS_TAKEOFF_ALT", float(altitude_m))
+        self.command(mav.MAV_CMD_NAV_TAKEOFF)
+
+    def land(self) -> None:
+        self.command(mav.MAV_CMD_NAV_LAND)
+
+    # ---- parameters ------------------------------------------------------------------------------------
+    def set_param(self, name: str, value: float, param_type=mav.MAV_PARAM_TYPE_REAL32, timeout_s=2.0) -> float:
+        self.params.pop(name, None)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.conn.mav.param_set_send(self.target_system or 1, 1, name.encode(), float(value), param_type)
+            self.pump(0.1)
+            if name in self.params:
+                return self.params[name]
+        raise TimeoutError(f"no PARAM_VALUE for {name}")
+
+    def get_param(self, name: str, timeout_s=2.0) -> float:
+        self.params.pop(name, None)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.conn.mav.param_request_read_send(self.target_system or 1, 1, name.encode(), -1)
+            self.pump(0.1)
+            if name in self.params:
+                return self.params[name]
+        raise TimeoutError(f"no PARAM_VALUE for {name}")
+
+    # ---- setpoints -------------------------------------------------------------------------------------
+    def send_setpoint(self, position=None, velocity=None, acceleration=None, yaw=None, yaw_rate=None) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; None fields are ignored via type_mask."""
+        mask = 0
+        if position is None:
+            mask |= IGNORE_POS
+            position = (0.0, 0.0, 0.0)
+        if velocity is None:
+            mask |= IGNORE_VEL
+            velocity = (0.0, 0.0, 0.0)
+        if acceleration is None:
+            mask |= IGNORE_ACC
+            acceleration = (0.0, 0.0, 0.0)
+        if yaw is None:
+            mask |= IGNORE_YAW
+            yaw = 0.0
+        if yaw_rate is None:
+            mask |= IGNORE_YAW_RATE
+            yaw_rate = 0.0
+        self.conn.mav.set_position_target_local_ned_send(
+            self.vehicle_ms & 0xFFFFFFFF, self.target_system or 1, 1, mav.MAV_FRAME_LOCAL_NED, mask,
+            *position, *velocity, *acceleration, yaw, yaw_rate)
+
+    def stream(self, setpoint_at, duration_s: float, rate_hz: float = 50.0, t0_s: float | None = None,
+               until=None, on_tick=None) -> None:
+        """Stream ``setpoint_at(t)`` (t = vehicle time - t0, s) at rate_hz of vehicle time for duration_s.
+
+        ``setpoint_at`` returns a dict of send_setpoint kwargs. Stops early when ``until()`` is true. The stream
+        is a dead-man's switch: it only runs while this call runs, as PX4's offboard loss failsafe expects.
+        """
+        t0 = self.vehicle_time_s if t0_s is None else t0_s
+        period = 1.0 / rate_hz
+        next_t = self.vehicle_time_s
+        stall_end = time.monotonic() + 10.0
+        last_vehicle = self.vehicle_ms
+        while True:
+            self.pump(0.0 if self.vehicle_time_s >= next_t else 0.001)
+            now = self.vehicle_time_s
+            if self.vehicle_ms != last_vehicle:
+                last_vehicle, stall_end = self.vehicle_ms, time.monotonic() + 10.0
+            elif time.monotonic() > stall_end:
+                raise TimeoutError("vehicle clock stopped (no telemetry for 10 s)")
+            if now >= next_t:
+                self.send_setpoint(**setpoint_at(now - t0))
+                next_t = max(next_t + period, now)
+                if on_tick is not None:
+                    on_tick(now - t0)
+            if now - t0 >= duration_s or (until is not None and until()):
+                return
+
+    def close(self) -> None:
+        self.conn.close()
