@@ -264,12 +264,39 @@ SCHEMA: tuple[Key, ...] = (
     Key("plant.command_timeout_s", FLOAT, 0.5, "Free-running: cut the motors when no command arrives for this long.", "s", gt=0.0),
     Key("plant.lockstep_timeout_s", FLOAT, 0.2, "Lockstep: re-send the state after waiting this long for its command.", "s", gt=0.0),
     Key("plant.rate_hz", INT, 500, "Rate at which the plant sends state (its step in lockstep).", "Hz", ge=1, le=10000),
+    Key("plant.heartbeat_timeout_s", FLOAT, 3.0,
+        "fcu lost when nothing valid arrives from it for this long (wall clock); a PX4 HEARTBEAT from a new "
+        "address may then take over the plant link.", "s", gt=0.0),
+    Key("plant.fcu_address", STR, "auto",
+        "fcu peer of the plant link: auto = lock to the source of the first PX4 HEARTBEAT; host:port = send to "
+        "that address from the start and accept nothing from elsewhere."),
+    Key("plant.spin_s", FLOAT, 0.0003,
+        "Busy-poll window before sleeping while waiting for the fcu's command (lockstep) or a tick (free-running).",
+        "s", ge=0.0, le=0.01),
+    Key("plant.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry (plant/truth, inertia, wind, sim) every step."),
     # ---- link (the instance number N is added to every port at run time)
     Key("link.host", STR, "127.0.0.1", "Address both daemons bind and send to (loopback by default)."),
     Key("link.plant_port_base", INT, 4560, "fcu ⇄ plant MAVLink port; + instance.", ge=1, le=65535),
     Key("link.offboard_port_base", INT, 14540, "Offboard API (MAVSDK-style) MAVLink port; + instance.", ge=1, le=65535),
     Key("link.gcs_port_base", INT, 14550, "GCS (QGroundControl-style) MAVLink port; + instance.", ge=1, le=65535),
     Key("link.zenoh_port_base", INT, 7447, "Zenoh peer listen port; + instance.", ge=1, le=65535),
+    Key("link.offboard_local_port_base", INT, 14580,
+        "Local port the fcu sends its offboard-API link from (PX4 SITL: 14580); + instance.", ge=1, le=65535),
+    Key("link.gcs_local_port_base", INT, 18570,
+        "Local port the fcu sends its GCS link from (PX4 SITL: 18570); + instance.", ge=1, le=65535),
+    # ---- fcu daemon
+    Key("fcu.lockstep", BOOL, True,
+        "Lockstep: one control step per state received from the plant, Δt from the stamps; "
+        "false = free-running loop at fcu.rate_hz on the monotonic clock."),
+    Key("fcu.state_timeout_s", FLOAT, 0.5, "State feed lost when no ODOMETRY arrives for this long (wall clock).",
+        "s", gt=0.0),
+    Key("fcu.spin_s", FLOAT, 0.0003,
+        "Busy-poll window before sleeping while waiting for a state (lockstep) or a tick (free-running).",
+        "s", ge=0.0, le=0.01),
+    Key("fcu.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry every control tick."),
+    Key("fcu.geodetic_origin", FLOATS, (47.397742, 8.545594, 488.0),
+        "Geodetic position of the local NED origin: [latitude deg, longitude deg, altitude m AMSL] "
+        "(PX4 SITL's default home).", length=3),
 )
 
 CHECKS: tuple[Check, ...] = (

@@ -325,7 +325,9 @@ def test_thrust_model_inversion(k, T):
 
 def test_thrust_model_clamps():
     m = ThrustModel(max_thrust=8.0, min_thrust=0.4, factor=0.5)
-    assert m.thrust(0.0) == 0.4 and m.thrust(-3.0) == 0.4  # u < 0 is clamped first (curve not monotone there)
+    # u <= 0 is a stopped motor (disarmed): exactly zero thrust, not idle; any u > 0 spins at least at min_thrust
+    assert m.thrust(0.0) == 0.0 and m.thrust(-3.0) == 0.0
+    assert m.thrust(1e-6) == 0.4
     assert m.thrust(1.0) == 8.0 and m.thrust(7.0) == 8.0
     us = [i / 100 for i in range(101)]
     ts = [m.thrust(u) for u in us]

@@ -105,10 +105,10 @@ class ThrustModel:
         self.factor = k
 
     def thrust(self, u: float) -> float:
-        """Thrust (N) for a finite command u (clamped to [0, 1])."""
-        if u < 0.0:
-            u = 0.0
-        elif u > 1.0:
+        """Thrust (N) for a finite command u (clamped to [0, 1]); u <= 0 is a stopped motor (0 N, not idle)."""
+        if u <= 0.0:
+            return 0.0  # disarmed / stopped: no idle thrust
+        if u > 1.0:
             u = 1.0
         k = self.factor
         t = self.max_thrust * (k * u * u + (1.0 - k) * u)
@@ -144,7 +144,7 @@ class RotorBank:
         self.model = model
         self.time_constant = _positive(time_constant, "rotor time_constant_s", allow_zero=True)
         if initial_thrusts is None:
-            initial_thrusts = (model.min_thrust,) * 4
+            initial_thrusts = (0.0,) * 4  # motors start stopped
         self.thrusts: Thrusts = tuple(float(t) for t in initial_thrusts)  # type: ignore[assignment]
         if len(self.thrusts) != 4:
             raise ValueError("initial_thrusts needs 4 values")
