@@ -12,6 +12,7 @@ import sys
 # Modules that provide sub-commands, in the order `gcs --help` lists them.
 TOOL_MODULES = (
     "gcs_tools.simulate",
+    "gcs_tools.flight",
     "gcs_tools.telemetry_view",
     "gcs_tools.record",
     "gcs_tools.plot",

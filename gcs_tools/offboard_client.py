@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import time
 
 os.environ.setdefault("MAVLINK20", "1")  # before importing mavutil: MAVLink 2 framing
@@ -82,6 +83,9 @@ class OffboardClient:
         self.params: dict[str, float] = {}
         self._acks: dict[int, tuple] = {}
         self._last_hb_sent = 0.0
+        self._stream = None  # [setpoint_at, t0 or None, period, next_due] while a setpoint stream runs
+        self.samples: list[tuple] = []  # (vehicle t s, x, y, z) from LOCAL_POSITION_NED while recording
+        self.recording = False
 
     # ---- receive ---------------------------------------------------------------------------------------
     def _handle(self, m) -> None:
@@ -101,6 +105,8 @@ class OffboardClient:
             self.vehicle_ms = max(self.vehicle_ms, tb)
         if t == "LOCAL_POSITION_NED":
             self.position, self.velocity = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+            if self.recording:
+                self.samples.append((m.time_boot_ms / 1000.0, m.x, m.y, m.z))
         elif t == "ATTITUDE_QUATERNION":
             self.attitude_q = (m.q1, m.q2, m.q3, m.q4)
         elif t == "EXTENDED_SYS_STATE":
@@ -118,23 +124,34 @@ class OffboardClient:
             self.params[pid.rstrip("\x00")] = m.param_value
 
     def pump(self, duration_s: float = 0.0) -> None:
-        """Read everything pending (and keep reading for duration_s wall seconds); send our 1 Hz heartbeat."""
+        """Handle everything pending, then keep handling messages for duration_s wall seconds. With
+        duration 0 it still waits (up to 10 ms) for at least one datagram, so loops built on it sleep in
+        the kernel instead of spinning; a running setpoint stream is serviced after every batch."""
         end = time.monotonic() + duration_s
+        fd = self.conn.port.fileno()
         while True:
             now = time.monotonic()
             if now - self._last_hb_sent >= 1.0:
                 self._last_hb_sent = now
                 self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
-            m = self.conn.recv_match(blocking=True, timeout=max(0.0, min(0.01, end - now)))
-            if m is not None:
+            got = 0
+            while True:  # drain without blocking
+                m = self.conn.recv_match(blocking=False)
+                if m is None:
+                    break
+                got += 1
                 self._handle(m)
-                while True:  # drain without blocking
-                    m = self.conn.recv_match(blocking=False)
-                    if m is None:
-                        break
-                    self._handle(m)
-            if time.monotonic() >= end:
+            self._service_stream()
+            now = time.monotonic()
+            if got and now >= end:
                 return
+            if not got:
+                try:
+                    select.select([fd], [], [], max(0.0, min(0.01, end - now)) if now < end else 0.01)
+                except InterruptedError:
+                    pass
+                if now >= end:
+                    return
 
     def wait_vehicle(self, timeout_s: float = 10.0) -> int:
         """Block until an autopilot heartbeat (compid 1) and a vehicle timestamp have been seen."""
@@ -248,32 +265,46 @@ class OffboardClient:
             self.vehicle_ms & 0xFFFFFFFF, self.target_system or 1, 1, mav.MAV_FRAME_LOCAL_NED, mask,
             *position, *velocity, *acceleration, yaw, yaw_rate)
 
-    def stream(self, setpoint_at, duration_s: float, rate_hz: float = 50.0, t0_s: float | None = None,
-               until=None, on_tick=None) -> None:
-        """Stream ``setpoint_at(t)`` (t = vehicle time - t0, s) at rate_hz of vehicle time for duration_s.
+    # A setpoint stream runs inside pump(), so it keeps going while commands wait for their ACKs, as
+    # MAVSDK's offboard plugin keeps its 20 Hz resend timer running.
+    def start_stream(self, setpoint_at, rate_hz: float = 50.0, t0_s: float | None = None) -> None:
+        """Stream ``setpoint_at(t)`` (a dict of send_setpoint kwargs) at rate_hz of vehicle time, with
+        t = vehicle time - t0. Until ``set_stream_origin`` is called (t0 None) it streams setpoint_at(0)."""
+        self._stream = [setpoint_at, t0_s, 1.0 / rate_hz, -1.0]
+        self._service_stream()
 
-        ``setpoint_at`` returns a dict of send_setpoint kwargs. Stops early when ``until()`` is true. The stream
-        is a dead-man's switch: it only runs while this call runs, as PX4's offboard loss failsafe expects.
-        """
+    def set_stream_origin(self, t0_s: float | None = None) -> float:
+        """Trajectory time 0 = now on the vehicle clock (or t0_s); returns it."""
         t0 = self.vehicle_time_s if t0_s is None else t0_s
-        period = 1.0 / rate_hz
-        next_t = self.vehicle_time_s
-        stall_end = time.monotonic() + 10.0
-        last_vehicle = self.vehicle_ms
-        while True:
-            self.pump(0.0 if self.vehicle_time_s >= next_t else 0.001)
-            now = self.vehicle_time_s
-            if self.vehicle_ms != last_vehicle:
-                last_vehicle, stall_end = self.vehicle_ms, time.monotonic() + 10.0
-            elif time.monotonic() > stall_end:
-                raise TimeoutError("vehicle clock stopped (no telemetry for 10 s)")
-            if now >= next_t:
-                self.send_setpoint(**setpoint_at(now - t0))
-                next_t = max(next_t + period, now)
-                if on_tick is not None:
-                    on_tick(now - t0)
-            if now - t0 >= duration_s or (until is not None and until()):
-                return
+        if self._stream is not None:
+            self._stream[1] = t0
+        return t0
+
+    def stop_stream(self) -> None:
+        self._stream = None
+
+    def _service_stream(self) -> None:
+        s = self._stream
+        if s is None:
+            return
+        now = self.vehicle_time_s
+        if now >= s[3]:
+            fn, t0, period, nxt = s
+            self.send_setpoint(**fn(0.0 if t0 is None else max(0.0, now - t0)))
+            s[3] = nxt + period if now - nxt < period else now + period
+
+    def fly_for(self, duration_s: float, on_progress=None, stall_timeout_s: float = 10.0) -> None:
+        """Pump (streaming, if a stream runs) until the vehicle clock advanced by duration_s."""
+        end = self.vehicle_time_s + duration_s
+        last, last_wall = self.vehicle_ms, time.monotonic()
+        while self.vehicle_time_s < end:
+            self.pump(0.0)
+            if self.vehicle_ms != last:
+                last, last_wall = self.vehicle_ms, time.monotonic()
+                if on_progress is not None:
+                    on_progress(self.vehicle_time_s)
+            elif time.monotonic() - last_wall > stall_timeout_s:
+                raise TimeoutError(f"vehicle clock stopped at {self.vehicle_time_s:.3f} s")
 
     def close(self) -> None:
         self.conn.close()

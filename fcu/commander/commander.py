@@ -1,0 +1,626 @@
+"""The PX4-style commander of the fcu: arming, modes, the offboard gate and its failsafe, takeoff/land,
+landed state, home — as pure code. The daemon feeds it vehicle time `now` (s), the vehicle state,
+decoded MAVLink commands and setpoints, and calls `tick` every control step; it returns the reference
+to fly and the STATUSTEXTs to send. No sockets, no clock, no globals.
+
+Conventions: world NED, body FRD, SI units; quaternions w-x-y-z rotate body FRD → world NED; yaw ψ about
++z (down), b1d = (cos ψ, sin ψ, 0). Trajectory time of every reference is vehicle time.
+
+PX4 behaviour reproduced (protocol-facts §1-§3; PX4 Commander.cpp, UserModeIntention, failsafe):
+
+- Boot in Hold (AUTO.LOITER), disarmed. Mode changes are always allowed while disarmed; while armed
+  only if the mode can run (vehicle state fresh; OFFBOARD also needs a fresh setpoint stream, i.e. a
+  valid SET_POSITION_TARGET_LOCAL_NED within COM_OF_LOSS_T), else TEMPORARILY_REJECTED and
+  "Switching to <mode> is currently not available". A request for the mode already active is a no-op.
+  Unsupported modes are TEMPORARILY_REJECTED too (PX4's only refusal code for DO_SET_MODE).
+- Arming (400, p1 = 1): needs a fresh vehicle state, a mode that allows arming (not Land), and in
+  OFFBOARD a fresh stream; refused → TEMPORARILY_REJECTED + "Arming denied: <reason>". Force (p2 =
+  21196) does not skip these checks for MAVLink commands, as in PX4. Already armed → ACCEPTED.
+  Home (HOME_POSITION) is set to the position at arming (COM_HOME_EN), and at the first state.
+  Disarm (p1 = 0) only when landed unless forced: "Disarming denied: not landed". p1 neither 0 nor 1
+  → UNSUPPORTED, "Unsupported ARM_DISARM param: %.3f" (PX4's result).
+- On disarm the mode reverts to the last requested mode that allows arming and is not Takeoff
+  (PX4 `_nav_state_after_disarming`), e.g. Land → Hold.
+- NAV_TAKEOFF (22): AUTO.TAKEOFF; the target altitude is p7 (AMSL; NED z = origin_alt_m − alt) or,
+  if NaN, MIS_TAKEOFF_ALT above the current position ("Using default takeoff altitude: %.1f m"); never
+  below the current altitude ("Already higher than takeoff altitude"). p4 = yaw (deg, NaN keeps).
+  Horizontal lat/lon (p5, p6) are ignored: the takeoff is vertical. Climb at min(MPC_Z_V_AUTO_UP,
+  MPC_TKO_SPEED); when the takeoff reference reaches the top the mode switches to Hold.
+  Accepted while disarmed (the climb then starts at arming).
+- NAV_LAND (21): AUTO.LAND at the current position ("Landing at current position"); touchdown →
+  auto-disarm after COM_DISARM_LAND s (any mode, once the vehicle has been airborne since arming).
+- NAV_RETURN_TO_LAUNCH (20) and DO_SET_MODE AUTO.RTL: there is no Return mode here; they land at the
+  current position instead, with the warning "RTL not supported: landing at current position".
+- Commands from our own sysid/compid are ignored (no ACK); PX4's target check (§2.6): target_system
+  must be ours and target_component ours or 0, else FAILED. Commands the daemon serves itself
+  (`DAEMON_COMMANDS`: 511, 512, 520, 410, 519) return None; any other command → UNSUPPORTED.
+- Setpoints (`on_setpoint`): decoded as PX4 does (`setpoint.py`). Every valid one refreshes the
+  offboard signal, even outside OFFBOARD (pre-streaming); it moves the reference only in OFFBOARD.
+- Offboard gate (in `tick`): in OFFBOARD, no valid setpoint for COM_OF_LOSS_T → Hold at once
+  ("Failsafe: offboard signal lost, holding"), then after COM_FAIL_ACT_T the COM_OBL_RC_ACT action:
+  0 Position / 1 Altitude / 2 Stabilized → our Position hold; 3 Return → Land; 4 Land; 5 Hold; 6
+  Terminate → disarm; 7 Disarm (a STATUSTEXT says which). Setpoints coming back do not restore
+  OFFBOARD: a new DO_SET_MODE is needed; a user mode change or disarm clears the failsafe.
+- `offboard_since`: vehicle time at which OFFBOARD engaged while armed (mode entry when armed, or
+  arming in OFFBOARD); None otherwise. Flight scripts take it as trajectory time 0.
+- Vehicle-state loss (`state_lost`): failsafe flag (system_status CRITICAL), OFFBOARD falls back
+  to Hold; cleared when a state arrives again.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from fcu.core.linalg import quat_to_R
+
+from . import modes
+from .landed import ON_GROUND, LandDetector
+from .modes import PREVENTS_ARMING, NavState
+from .params import OBL_ACTIONS, ParamStore
+from .reference_model import BlendedReference, Limits, plan_hold, plan_land, plan_takeoff
+from .setpoint import SetpointDecode, decode_attitude_target, decode_position_target_local_ned, yaw_from_R
+from .setpoint_reference import SetpointReference
+
+CMD_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM  # 400
+CMD_DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE  # 176
+CMD_NAV_TAKEOFF = mavlink2.MAV_CMD_NAV_TAKEOFF  # 22
+CMD_NAV_LAND = mavlink2.MAV_CMD_NAV_LAND  # 21
+CMD_NAV_RTL = mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH  # 20
+
+ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED  # 0
+TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED  # 1
+DENIED = mavlink2.MAV_RESULT_DENIED  # 2
+UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED  # 3
+FAILED = mavlink2.MAV_RESULT_FAILED  # 4
+
+SEV_CRITICAL = mavlink2.MAV_SEVERITY_CRITICAL  # 2
+SEV_WARNING = mavlink2.MAV_SEVERITY_WARNING  # 4
+SEV_INFO = mavlink2.MAV_SEVERITY_INFO  # 6
+
+FORCE_MAGIC = 21196
+# Commands the daemon answers itself (streams, capabilities, home): the commander returns None.
+DAEMON_COMMANDS = frozenset({
+    mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,  # 511
+    mavlink2.MAV_CMD_REQUEST_MESSAGE,  # 512
+    mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,  # 520
+    mavlink2.MAV_CMD_GET_HOME_POSITION,  # 410
+    mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION,  # 519
+})
+BLEND_T_MIN = 0.5  # s: shortest reference blend (re-plans of a setpoint stream use this)
+REJECT_TEXT_INTERVAL = 1.0  # s: the same setpoint rejection is reported at most this often
+MAX_TAKEOFF_CLIMB = 1000.0  # m: a NAV_TAKEOFF altitude further up is clamped (ours; PX4 has no such bound)
+
+
+def command_target_ok(command: int, target_system: int, target_component: int, sysid: int, compid: int) -> bool:
+    """PX4 `evaluate_target_ok`: capability/protocol requests accept system 0 or ours (any component);
+    everything else needs our system and our component or 0. A mismatch is answered with FAILED."""
+    if command in (mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION):
+        return target_system in (0, sysid)
+    return target_system == sysid and target_component in (compid, 0)
+
+
+class CommandResult(NamedTuple):
+    """result: MAV_RESULT for the COMMAND_ACK, or None → send no ACK (ignored command).
+    text: the outcome in words when there is one (a refusal, "Landing at current position", ...).
+    Do not send it: every STATUSTEXT is already queued (tick().statustexts / drain_statustext())."""
+
+    result: int | None
+    text: str | None = None
+
+
+class FailsafeFlags(NamedTuple):
+    offboard_lost: bool = False  # OFFBOARD fell back to Hold (until a user mode change or disarm)
+    state_lost: bool = False  # no vehicle state for fcu.state_timeout_s
+    action_pending: bool = False  # holding before the COM_OBL_RC_ACT action
+
+    @property
+    def active(self) -> bool:
+        return self.offboard_lost or self.state_lost
+
+
+class TickOutput(NamedTuple):
+    """What one control step needs. `reference.sample(t)` with t = vehicle time; `sample` is it at `now`."""
+
+    armed: bool
+    nav_state: NavState
+    reference: BlendedReference
+    sample: object  # fcu.core.reference.RefSample at now
+    adapt_allowed: bool  # False when disarmed, on the ground, or without state
+    landed_state: int  # MAV_LANDED_STATE
+    failsafe: FailsafeFlags
+    statustexts: tuple  # ((MAV_SEVERITY, text), ...) to send now
+    offboard_since: float | None
+
+
+def _finite_seq(values, n) -> bool:
+    try:
+        return len(values) == n and all(math.isfinite(float(c)) for c in values)
+    except (TypeError, ValueError):
+        return False
+
+
+class Commander:
+    """PX4-style commander (see the module docstring). `params` is a `ParamStore` with the fcu table."""
+
+    def __init__(self, params: ParamStore, sysid: int = 1, compid: int = 1, origin_alt_m: float = 0.0,
+                 land_detector: LandDetector | None = None, daemon_commands=DAEMON_COMMANDS):
+        self.params = params
+        self.sysid = int(sysid)
+        self.compid = int(compid)
+        self.origin_alt_m = float(origin_alt_m)  # AMSL altitude of NED z = 0 (for NAV_TAKEOFF p7)
+        self.daemon_commands = frozenset(daemon_commands)
+        self._land = land_detector if land_detector is not None else LandDetector()
+        self._spref = SetpointReference()
+        self._armed = False
+        self._nav = NavState.AUTO_LOITER
+        self._nav_after_disarm = NavState.AUTO_LOITER
+        # vehicle state
+        self._x = self._v = self._q = self._R = None
+        self._yaw = 0.0
+        self._state_time = None
+        self._state_lost = False
+        # offboard signal
+        self._sp = None
+        self._sp_time = None
+        self._sp_seen = False
+        self._last_reject = (None, -math.inf)
+        # failsafe
+        self._offboard_lost = False
+        self._action_at = None
+        # flight
+        self._ref = BlendedReference.rest(0.0, (0.0, 0.0, 0.0), 0.0)
+        self._offboard_since = None
+        self._takeoff_request = (None, None)  # (AMSL altitude or None, yaw rad or None)
+        self._taken_off = False
+        self._landed_since = None
+        self._landed_state = ON_GROUND
+        self._home = None
+        self._events = []
+
+    # ---------------------------------------------------------------- public state
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def nav_state(self) -> NavState:
+        return self._nav
+
+    @property
+    def reference(self) -> BlendedReference:
+        return self._ref
+
+    @property
+    def offboard_since(self) -> float | None:
+        return self._offboard_since
+
+    @property
+    def home(self) -> tuple | None:
+        """Home NED position (m) for HOME_POSITION: the position at arming (PX4 COM_HOME_EN); before the
+        first arming, the first vehicle state; None before any state."""
+        return self._home[0] if self._home is not None else None
+
+    @property
+    def home_yaw(self) -> float | None:
+        """Heading (rad) at the moment home was set."""
+        return self._home[1] if self._home is not None else None
+
+    def armable(self, now=None) -> bool:
+        """Would an arm command pass the checks now? (SYS_STATUS PREARM_CHECK health; MAVSDK is_armable.)
+        `now` defaults to the time of the last state."""
+        if now is None:
+            now = self._state_time if self._state_time is not None else 0.0
+        return self._arm_check(now) is None
+
+    @property
+    def landed_state(self) -> int:
+        return self._landed_state
+
+    @property
+    def failsafe(self) -> FailsafeFlags:
+        return FailsafeFlags(self._offboard_lost, self._state_lost, self._action_at is not None)
+
+    def offboard_signal_fresh(self, now) -> bool:
+        """A valid setpoint arrived less than COM_OF_LOSS_T ago (PX4's offboard_control_signal_lost == False)."""
+        return self._sp_time is not None and now < self._sp_time + self._param("COM_OF_LOSS_T", 1.0)
+
+    def heartbeat(self) -> tuple:
+        """(base_mode, custom_mode, system_status) for HEARTBEAT (type QUADROTOR, autopilot PX4)."""
+        return (modes.base_mode(self._nav, self._armed, self._sp_seen), modes.custom_mode(self._nav),
+                modes.system_status(self._armed, self.failsafe.active, self._state_time is not None))
+
+    def extended_sys_state(self) -> tuple:
+        """(vtol_state = 0 UNDEFINED, landed_state) for EXTENDED_SYS_STATE."""
+        return (0, self._landed_state)
+
+    def drain_statustext(self) -> list:
+        """STATUSTEXTs queued since the last drain/tick as [(severity, text)] (call after commands when
+        no ticks run, e.g. before the plant is up)."""
+        ev, self._events = self._events, []
+        return ev
+
+    # ---------------------------------------------------------------- inputs
+    def on_state(self, now, x, v, q, Omega) -> bool:
+        """Vehicle state at vehicle time `now`: x, v NED (m, m/s), q w-x-y-z body FRD → NED, Ω body FRD
+        (rad/s). A non-finite or malformed state is refused (returns False) and changes nothing."""
+        if not (_finite_seq(x, 3) and _finite_seq(v, 3) and _finite_seq(q, 4) and _finite_seq(Omega, 3)):
+            return False
+        n = math.sqrt(sum(float(c) * float(c) for c in q))
+        if not 0.5 < n < 1.5:
+            return False
+        q = tuple(float(c) / n for c in q)
+        self._x = tuple(float(c) for c in x)
+        self._v = tuple(float(c) for c in v)
+        self._q = q
+        self._R = quat_to_R(q)
+        self._yaw = yaw_from_R(self._R)
+        self._state_time = now
+        if self._home is None:
+            self._home = (self._x, self._yaw)
+        if self._state_lost:
+            self._state_lost = False
+            self._say(SEV_INFO, "Vehicle state regained")
+        return True
+
+    def state_restored(self, now) -> None:
+        """Optional: the state feed is back (also implied by the next valid `on_state`)."""
+        if self._state_lost and self._x is not None:
+            self._state_lost = False
+            self._say(SEV_INFO, "Vehicle state regained")
+
+    def state_lost(self, now) -> None:
+        """The daemon saw no state for fcu.state_timeout_s: failsafe (OFFBOARD falls back to Hold)."""
+        if self._state_lost:
+            return
+        self._state_lost = True
+        self._say(SEV_CRITICAL, "Failsafe: vehicle state lost")
+        if self._armed and self._nav == NavState.OFFBOARD:
+            self._set_nav(now, NavState.AUTO_LOITER, user=False)
+
+    def on_setpoint(self, now, msg, current_yaw=None, current_R=None, q=None) -> SetpointDecode:
+        """A SET_POSITION_TARGET_LOCAL_NED (pymavlink message or dict of fields) at vehicle time `now`.
+
+        The attitude that BODY_NED setpoints are rotated with: `current_yaw` (rad) and/or `current_R`
+        (body FRD → NED), or `q` (w-x-y-z; also accepted as a 4-sequence in place of current_yaw);
+        default: the last `on_state`. Returns the decode; rejections are also queued as STATUSTEXT
+        (each reason at most once a second).
+        """
+        if current_yaw is not None and not isinstance(current_yaw, (int, float)):
+            q, current_yaw = current_yaw, None  # a quaternion given positionally
+        if q is not None and current_R is None and _finite_seq(q, 4):
+            n = math.sqrt(sum(float(c) * float(c) for c in q))
+            if n > 0.5:
+                current_R = quat_to_R(tuple(float(c) / n for c in q))
+        if current_yaw is None and current_R is None and self._R is not None:
+            current_yaw, current_R = self._yaw, self._R
+        try:
+            dec = decode_position_target_local_ned(msg, current_yaw, current_R, self.sysid, self.compid)
+        except (TypeError, ValueError) as e:
+            dec = SetpointDecode(False, reason=f"SET_POSITION_TARGET_LOCAL_NED malformed: {e}")
+        if dec.ignored:
+            return dec
+        if not dec.accepted:
+            self._report_reject(now, dec.reason)
+            return dec
+        self._sp = dec.setpoint
+        self._sp_time = now
+        self._sp_seen = True
+        if self._armed and self._nav == NavState.OFFBOARD and not self._state_lost:
+            self._spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE", 5.0)
+            self._ref = self._spref.update(now, self._ref, dec.setpoint, self._limits())
+        return dec
+
+    def on_attitude_target(self, now, msg) -> SetpointDecode:
+        """SET_ATTITUDE_TARGET: decoded as PX4 does, but not flown: the geometric controller here tracks
+        positions only, so it is rejected and does NOT refresh the offboard signal."""
+        try:
+            dec = decode_attitude_target(msg, self.sysid, self.compid)
+        except (TypeError, ValueError) as e:
+            dec = SetpointDecode(False, reason=f"SET_ATTITUDE_TARGET malformed: {e}")
+        if dec.ignored:
+            return dec
+        reason = "SET_ATTITUDE_TARGET not supported: attitude/rate offboard control is not implemented"
+        self._report_reject(now, reason)
+        return SetpointDecode(False, dec.setpoint, reason)
+
+    # ---------------------------------------------------------------- commands
+    def handle_command(self, now, command, params7, source=(255, 190), target=None) -> CommandResult | None:
+        """A COMMAND_LONG/COMMAND_INT at vehicle time `now`.
+
+        params7: param1..param7 (NaN allowed). source: (sysid, compid) of the sender. target:
+        (target_system, target_component) of the message, or None if the daemon already checked it.
+        Returns None for commands the daemon handles itself (DAEMON_COMMANDS), else the ACK to send
+        (result None → no ACK: a command from ourselves).
+        """
+        command = int(command)
+        if command in self.daemon_commands:
+            return None
+        if tuple(source) == (self.sysid, self.compid):
+            return CommandResult(None, "ignored: command from our own system/component")
+        if target is not None and not command_target_ok(command, int(target[0]), int(target[1]), self.sysid,
+                                                        self.compid):
+            return CommandResult(FAILED, f"command {command} not addressed to {self.sysid}/{self.compid}")
+        p = []
+        for c in list(params7)[:7]:
+            try:
+                p.append(float(c))
+            except (TypeError, ValueError):
+                p.append(math.nan)  # garbage counts as "unused", like NaN
+        p += [math.nan] * (7 - len(p))
+        if command == CMD_ARM_DISARM:
+            return self._cmd_arm_disarm(now, p)
+        if command == CMD_DO_SET_MODE:
+            return self._cmd_set_mode(now, modes.decode_do_set_mode(p[0], p[1], p[2]))
+        if command == CMD_NAV_TAKEOFF:
+            return self._cmd_takeoff(now, p)
+        if command == CMD_NAV_LAND:
+            return self._cmd_land(now)
+        if command == CMD_NAV_RTL:
+            return self._cmd_rtl(now)
+        return CommandResult(UNSUPPORTED)
+
+    def handle_set_mode(self, now, base_mode, custom_mode, target_system=None) -> CommandResult:
+        """SET_MODE (11): as PX4, the same as DO_SET_MODE(base_mode, main byte, sub byte). Whether to
+        ACK it is the daemon's choice (PX4's behaviour is unverified); confirm via HEARTBEAT."""
+        if target_system is not None and int(target_system) != self.sysid:
+            return CommandResult(None, "ignored: SET_MODE for another system")
+        return self._cmd_set_mode(now, modes.decode_set_mode(base_mode, custom_mode))
+
+    def _cmd_arm_disarm(self, now, p) -> CommandResult:
+        p1 = p[0]
+        action = modes.lround(p1) if math.isfinite(p1) else None
+        if action not in (0, 1):
+            text = f"Unsupported ARM_DISARM param: {p1:.3f}"
+            self._say(SEV_CRITICAL, text)
+            return CommandResult(UNSUPPORTED, text)
+        forced = math.isfinite(p[1]) and modes.lround(p[1]) == FORCE_MAGIC
+        if action == 1:
+            why = self._arm(now)
+            if why is not None:
+                text = "Arming denied: " + why
+                self._say(SEV_CRITICAL, text)
+                return CommandResult(TEMPORARILY_REJECTED, text)
+            return CommandResult(ACCEPTED)
+        if not self._armed:
+            return CommandResult(ACCEPTED)
+        if not forced and self._landed_state != ON_GROUND:
+            text = "Disarming denied: not landed"
+            self._say(SEV_CRITICAL, text)
+            return CommandResult(TEMPORARILY_REJECTED, text)
+        self._disarm(now, "external command")
+        return CommandResult(ACCEPTED)
+
+    def _cmd_set_mode(self, now, req: modes.ModeRequest) -> CommandResult:
+        if req.rtl:
+            return self._cmd_rtl(now)
+        if req.nav_state is None:
+            self._say(SEV_CRITICAL, req.error)
+            return CommandResult(TEMPORARILY_REJECTED, req.error)
+        if req.nav_state == NavState.AUTO_TAKEOFF:
+            return self._cmd_takeoff(now, [math.nan] * 7)  # AUTO.TAKEOFF by mode: default altitude
+        return self._mode_result(now, req.nav_state)
+
+    def _mode_result(self, now, nav, accepted_text=None) -> CommandResult:
+        why = self._request_mode(now, nav)
+        if why is not None:
+            self._say(SEV_CRITICAL, why)
+            return CommandResult(TEMPORARILY_REJECTED, why)
+        if accepted_text:
+            self._say(SEV_INFO, accepted_text)
+        return CommandResult(ACCEPTED, accepted_text)
+
+    def _cmd_takeoff(self, now, p) -> CommandResult:
+        alt = p[6] if math.isfinite(p[6]) else None
+        yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
+        previous = self._takeoff_request
+        self._takeoff_request = (alt, yaw)
+        if self._nav == NavState.AUTO_TAKEOFF and self._armed:
+            self._activate(now)  # a new takeoff command while taking off: new target
+            return CommandResult(ACCEPTED)
+        res = self._mode_result(now, NavState.AUTO_TAKEOFF)
+        if res.result != ACCEPTED:
+            self._takeoff_request = previous
+        return res
+
+    def _cmd_land(self, now) -> CommandResult:
+        return self._mode_result(now, NavState.AUTO_LAND, "Landing at current position")
+
+    def _cmd_rtl(self, now) -> CommandResult:
+        why = self._request_mode(now, NavState.AUTO_LAND)
+        if why is not None:
+            self._say(SEV_CRITICAL, why)
+            return CommandResult(TEMPORARILY_REJECTED, why)
+        text = "RTL not supported: landing at current position"
+        self._say(SEV_WARNING, text)
+        return CommandResult(ACCEPTED, text)
+
+    # ---------------------------------------------------------------- the control step
+    def tick(self, now, thrust=None, hover_thrust=None) -> TickOutput:
+        """One control step at vehicle time `now`. thrust: the collective thrust f (N) last commanded;
+        hover_thrust: the hover estimate m̂ g (N); both optional (used by the landed detector)."""
+        if self._armed:
+            self._offboard_gate(now)
+            if (self._nav == NavState.AUTO_TAKEOFF and self._ref.kind == "takeoff"
+                    and now >= self._ref.t_end_pos):
+                self._set_nav(now, NavState.AUTO_LOITER, user=True)  # navigator: takeoff done → Hold
+        elif self._x is not None:
+            tgt = self._ref.target
+            if self._ref.kind != "rest" or tgt != self._x or self._ref.target_yaw != self._yaw:
+                self._ref = BlendedReference.rest(now, self._x, self._yaw)
+        sample = self._ref.sample(now)
+        if self._x is not None and not self._state_lost:
+            self._landed_state = self._land.update(now, self._armed, self._nav, self._x[2], self._v[2], thrust,
+                                                   hover_thrust, sample.x[2])
+        elif not self._armed:
+            self._landed_state = ON_GROUND
+        if self._armed:
+            if self._landed_state != ON_GROUND:
+                self._taken_off = True
+            t_disarm = self._param("COM_DISARM_LAND", 2.0)
+            if self._land.landed and self._taken_off and t_disarm > 0.0:
+                if self._landed_since is None:
+                    self._landed_since = now
+                elif now - self._landed_since >= t_disarm:
+                    self._disarm(now, "landing")
+                    self._landed_state = ON_GROUND
+                    if self._x is not None:
+                        self._ref = BlendedReference.rest(now, self._x, self._yaw)
+                    sample = self._ref.sample(now)
+            else:
+                self._landed_since = None
+        adapt = self._armed and self._landed_state != ON_GROUND and not self._state_lost
+        return TickOutput(self._armed, self._nav, self._ref, sample, adapt, self._landed_state, self.failsafe,
+                          tuple(self.drain_statustext()), self._offboard_since)
+
+    def _offboard_gate(self, now):
+        if self._nav == NavState.OFFBOARD and not self.offboard_signal_fresh(now):
+            self._set_nav(now, NavState.AUTO_LOITER, user=False)
+            self._offboard_lost = True
+            self._say(SEV_WARNING, "Failsafe: offboard signal lost, holding")
+            self._action_at = now + max(0.0, self._param("COM_FAIL_ACT_T", 5.0))
+        if self._action_at is not None and now >= self._action_at:
+            self._action_at = None
+            self._offboard_loss_action(now)
+
+    def _offboard_loss_action(self, now):
+        act = int(self._param("COM_OBL_RC_ACT", 0))
+        name = OBL_ACTIONS.get(act, str(act))
+        if act in (0, 1, 2):
+            note = "" if act == 0 else f" ({name} not available)"
+            self._say(SEV_WARNING, f"Failsafe: offboard signal lost, switching to Position mode{note}")
+            self._set_nav(now, NavState.POSCTL, user=False)
+        elif act in (3, 4):
+            note = " (Return not supported)" if act == 3 else ""
+            self._say(SEV_WARNING, f"Failsafe: offboard signal lost, landing{note}")
+            self._set_nav(now, NavState.AUTO_LAND, user=False)
+        elif act in (6, 7):
+            note = " (Terminate not supported)" if act == 6 else ""
+            self._say(SEV_CRITICAL, f"Failsafe: offboard signal lost, disarming{note}")
+            self._disarm(now, "failsafe")
+        else:  # 5 Hold (or an unknown value): stay in Hold
+            self._say(SEV_WARNING, "Failsafe: offboard signal lost, action: Hold")
+
+    # ---------------------------------------------------------------- internals
+    def _param(self, name, default):
+        return self.params.get(name) if name in self.params else default
+
+    def _limits(self, takeoff=False) -> Limits:
+        P = self._param
+        v_up = P("MPC_Z_V_AUTO_UP", 3.0)
+        if takeoff:
+            v_up = min(v_up, P("MPC_TKO_SPEED", 1.5))
+        return Limits(P("MPC_XY_CRUISE", 5.0), v_up, P("MPC_Z_V_AUTO_DN", 1.5), P("MPC_ACC_HOR", 3.0),
+                      P("MPC_ACC_UP_MAX", 4.0), P("MPC_ACC_DOWN_MAX", 3.0), math.radians(P("MPC_YAWRAUTO_MAX", 60.0)),
+                      math.radians(P("MPC_YAWRAUTO_ACC", 20.0)), BLEND_T_MIN)
+
+    def _say(self, severity, text):
+        self._events.append((int(severity), str(text)))
+
+    def _report_reject(self, now, reason):
+        last_reason, last_t = self._last_reject
+        if reason != last_reason or now - last_t >= REJECT_TEXT_INTERVAL:
+            self._say(SEV_CRITICAL, reason)
+            self._last_reject = (reason, now)
+
+    def _state_ok(self) -> bool:
+        return self._x is not None and not self._state_lost
+
+    def _arm_check(self, now) -> str | None:
+        """None if arming may proceed, else the reason (PX4's arming checks that apply here)."""
+        if not self._state_ok():
+            return "no vehicle state (position estimate)"
+        if self._nav in PREVENTS_ARMING:
+            return f"{self._nav.display_name} mode not suitable for arming"
+        if self._nav == NavState.OFFBOARD and not self.offboard_signal_fresh(now):
+            return "no offboard signal (stream setpoints before arming in Offboard)"
+        return None
+
+    def _arm(self, now) -> str | None:
+        """Arm if the checks pass; returns None on success, else the reason."""
+        if self._armed:
+            return None
+        why = self._arm_check(now)
+        if why is not None:
+            return why
+        self._armed = True
+        self._taken_off = False
+        self._landed_since = None
+        self._offboard_lost = False
+        self._action_at = None
+        self._home = (self._x, self._yaw)
+        self._ref = BlendedReference.rest(now, self._x, self._yaw)
+        self._say(SEV_INFO, "Armed by external command")
+        self._activate(now)
+        return None
+
+    def _disarm(self, now, reason):
+        self._armed = False
+        self._offboard_since = None
+        self._offboard_lost = False
+        self._action_at = None
+        self._landed_since = None
+        self._takeoff_request = (None, None)
+        self._nav = self._nav_after_disarm
+        self._say(SEV_INFO, f"Disarmed by {reason}")
+
+    def _request_mode(self, now, nav) -> str | None:
+        """PX4 UserModeIntention::change: always while disarmed; armed only if the mode can run."""
+        if self._armed:
+            can_run = self._state_ok() and (nav != NavState.OFFBOARD or self.offboard_signal_fresh(now))
+            if not can_run:
+                return f"Switching to {nav.display_name} is currently not available"
+            if nav == self._nav and not self._offboard_lost and nav != NavState.AUTO_TAKEOFF:
+                return None  # already there: nothing to re-plan (keeps offboard_since)
+        self._set_nav(now, nav, user=True)
+        return None
+
+    def _set_nav(self, now, nav, user):
+        self._nav = nav
+        if user:
+            self._offboard_lost = False
+            self._action_at = None
+            if nav not in PREVENTS_ARMING and nav != NavState.AUTO_TAKEOFF:
+                self._nav_after_disarm = nav
+        if nav != NavState.OFFBOARD:
+            self._offboard_since = None
+        if self._armed:
+            self._activate(now)
+
+    def _activate(self, now):
+        """Entry action of the current mode while armed: re-plan the reference from where it is."""
+        nav = self._nav
+        if nav == NavState.OFFBOARD:
+            self._offboard_since = now
+            if self._sp is not None:
+                self._spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE", 5.0)
+                self._ref = self._spref.engage(now, self._ref, self._sp, self._sp_time, self._limits())
+            else:
+                self._ref = plan_hold(now, self._ref, self._limits())
+        elif nav == NavState.AUTO_TAKEOFF:
+            self._ref = plan_takeoff(now, self._ref, self._takeoff_z(), self._limits(takeoff=True),
+                                     self._takeoff_request[1])
+        elif nav == NavState.AUTO_LAND:
+            self._ref = plan_land(now, self._ref, self._param("MPC_LAND_SPEED", 0.7), self._limits())
+        else:  # POSCTL, AUTO_LOITER
+            self._ref = plan_hold(now, self._ref, self._limits())
+
+    def _takeoff_z(self) -> float:
+        """NED z of the takeoff target (PX4 navigator Takeoff::set_takeoff_position)."""
+        z_now = self._x[2] if self._x is not None else self._ref.sample(self._ref.t0).x[2]
+        alt_now = self.origin_alt_m - z_now
+        req_alt = self._takeoff_request[0]
+        if req_alt is None:
+            d = self._param("MIS_TAKEOFF_ALT", 2.5)
+            alt = alt_now + d
+            self._say(SEV_INFO, f"Using default takeoff altitude: {d:.1f} m")
+        else:
+            alt = req_alt
+        if alt > alt_now + MAX_TAKEOFF_CLIMB:
+            alt = alt_now + MAX_TAKEOFF_CLIMB
+            self._say(SEV_CRITICAL, f"Takeoff altitude limited to {MAX_TAKEOFF_CLIMB:.0f} m above the vehicle")
+        if alt < alt_now:
+            alt = alt_now
+            self._say(SEV_CRITICAL, "Already higher than takeoff altitude")
+        return self.origin_alt_m - alt

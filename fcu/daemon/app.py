@@ -1,0 +1,533 @@
+"""The fcu process: plant link -> commander -> control core -> plant link, GCS links, Zenoh telemetry.
+
+Lockstep (`fcu.lockstep = true`): one control step per state received from the plant, Δt from the
+stamps, so the loop is fixed-rate in simulated time and runs are deterministic. Free-running: a
+monotonic-clock loop at `fcu.rate_hz` (sleep, then a short spin) that uses the newest state and measures
+its period, compute time and overruns. Vehicle time (``time_boot_ms`` on the GCS links, trajectory time
+of setpoints) is the plant's sim time in lockstep and the monotonic clock since start when free-running.
+HEARTBEATs go out on the wall clock (1 Hz) so clients see the vehicle even while the plant is paused.
+"""
+from __future__ import annotations
+
+import math
+import select
+import time
+
+from pymavlink.dialects.v20 import common as mav
+
+from fcu.commander import Commander, LandDetector, build_param_store, command_target_ok
+from fcu.core.controller import AdaptiveGeometricController
+from fcu.core.inertia import J_bar
+
+from . import gcs_messages as gm
+from .gcs_port import GcsPort
+from .plant_port import ZERO4, PlantPort
+from .streams import GCS_RATES_HZ, ONBOARD_RATES_HZ
+from .telemetry import make_telemetry
+
+STREAM_SLOTS_PER_S = 100  # stream service period 10 ms of vehicle time
+STREAM_SLACK_S = 0.0049  # a message due within half a slot goes out in this slot
+ESTIMATE_NAMES = ("m_hat", "Jxx_hat", "Jyy_hat", "Jzz_hat", "Jxy_hat", "Jxz_hat", "Jyz_hat")
+SEV_INFO, SEV_WARNING, SEV_CRITICAL = mav.MAV_SEVERITY_INFO, mav.MAV_SEVERITY_WARNING, mav.MAV_SEVERITY_CRITICAL
+# Commands the daemon answers itself (streams, messages); the rest go to the commander.
+STREAM_COMMANDS = {mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE,
+                   mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_GET_HOME_POSITION,
+                   mav.MAV_CMD_GET_MESSAGE_INTERVAL}
+
+
+class LoopStats:
+    def __init__(self):
+        self.steps = 0
+        self.overruns = 0
+        self.period_s = 0.0
+        self.compute_s = 0.0
+        self.max_compute_s = 0.0
+        self.sum_compute_s = 0.0
+        self._last_wall = None
+
+    def tick(self, wall_start: float, wall_end: float, budget_s: float) -> None:
+        if self._last_wall is not None:
+            self.period_s = wall_start - self._last_wall
+        self._last_wall = wall_start
+        self.compute_s = wall_end - wall_start
+        self.max_compute_s = max(self.max_compute_s, self.compute_s)
+        self.sum_compute_s += self.compute_s
+        if budget_s and self.compute_s > budget_s:
+            self.overruns += 1
+        self.steps += 1
+
+
+class FcuApp:
+    def __init__(self, cfg, instance: int = 0, log=print, telemetry: bool = True):
+        self.cfg = cfg
+        self.instance = instance
+        self.log = log
+        self.sysid = 1 + instance
+        host = cfg["link.host"]
+        self.lockstep = cfg["fcu.lockstep"]
+        self.rate_hz = cfg["fcu.rate_hz"]
+        self.ctrl = AdaptiveGeometricController.from_config(cfg)
+        self.params = build_param_store(cfg, sysid=self.sysid)
+        self.params.subscribe(self._on_param)
+        self.origin = tuple(cfg["fcu.geodetic_origin"])
+        # Site knowledge from the scenario: with no ground (the seed's free space) the land detector must
+        # not wait for a liftoff before it lets the adaptive law run.
+        self.commander = Commander(self.params, sysid=self.sysid, compid=1, origin_alt_m=self.origin[2],
+                                   land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]))
+        self.state_timeout_s = cfg["fcu.state_timeout_s"]
+        self.spin_s = cfg["fcu.spin_s"]
+        self.plant = PlantPort(host, cfg["link.plant_port_base"] + instance, self.sysid, lockstep=self.lockstep)
+        self.links = []
+        try:
+            off_rates = dict(ONBOARD_RATES_HZ)
+            gcs_rates = dict(GCS_RATES_HZ)
+            off_rates[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = cfg["fcu.estimate_rate_hz"]
+            gcs_rates[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = cfg["fcu.estimate_rate_hz"]
+            self.links.append(GcsPort("offboard", host, cfg["link.offboard_local_port_base"] + instance,
+                                      [(host, cfg["link.offboard_port_base"] + instance)], self.sysid, 1, off_rates))
+            self.links.append(GcsPort("gcs", host, cfg["link.gcs_local_port_base"] + instance,
+                                      [(host, cfg["link.gcs_port_base"] + instance)], self.sysid, 1, gcs_rates,
+                                      signing_key_file=cfg.get("fcu.gcs.signing_key_file"), link_id=1))
+        except Exception:
+            self.close()
+            raise
+        self.telemetry = make_telemetry(cfg, instance, log) if telemetry and cfg["fcu.telemetry.enabled"] else None
+        self.stats = LoopStats()
+        self.boot_wall = time.monotonic()
+        self.vehicle_t = 0.0  # s
+        self.state = None  # newest PlantState
+        self.last_state_wall = None
+        self.state_lost = False
+        self.prev_t_usec = None
+        self.last_out = None
+        self.last_ref = None
+        self.last_tick = None
+        self.last_motors = ZERO4
+        self.last_armed = False
+        self._hb_wall = 0.0
+        self._stream_slot = -1
+        self._last_nav = None
+        self.running = True
+
+    # ---- parameters ----------------------------------------------------------------------------------
+    def _on_param(self, name, value):
+        """Apply a parameter change at the next control step (the controller reads these every step)."""
+        c = self.ctrl
+        gains = {"GA_KX": "kx", "GA_KV": "kv", "GA_KR": "kR", "GA_KW": "kW", "GA_C1": "c1", "GA_C2": "c2"}
+        if name in gains:
+            c.gains = c.gains._replace(**{gains[name]: float(value)})
+        elif name == "GA_ADAPT_EN":
+            c.law.gains = c.law.gains._replace(enabled=bool(int(value)))
+        elif name == "GA_GAMMA_M":
+            c.law.gains = c.law.gains._replace(gamma_mass=float(value))
+        elif name == "GA_GAMMA_J":
+            c.law.gains = c.law.gains._replace(gamma_inertia=float(value))
+        elif name == "GA_LEAK":
+            c.law.gains = c.law.gains._replace(leakage=float(value))
+        elif name == "GA_EST_RATE":
+            for link in self.links:
+                link.streams.set_interval(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 1e6 / max(float(value), 1e-3),
+                                          self.vehicle_t)
+        self.log(f"param {name} = {value}")
+
+    # ---- main loop -----------------------------------------------------------------------------------
+    def run(self) -> None:
+        self.log(self.banner())
+        try:
+            if self.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_free()
+        finally:
+            self.log(self.final_line())
+
+    def banner(self) -> str:
+        eps = ", ".join(f"{l.name} {l.ep.local_addr[0]}:{l.ep.local_addr[1]} -> "
+                        + ",".join(f"{h}:{p}" for h, p in l.ep.remotes) for l in self.links)
+        mode = "lockstep" if self.lockstep else f"free-running at {self.rate_hz} Hz"
+        tel = self.telemetry.endpoint if self.telemetry else "off"
+        return (f"fcu instance {self.instance}: sysid {self.sysid}, {mode}; plant link -> "
+                f"{self.plant.plant_addr[0]}:{self.plant.plant_addr[1]}; {eps}; zenoh {tel}")
+
+    def _fds(self):
+        return [self.plant.fileno()] + [l.fileno() for l in self.links]
+
+    def _wall_duties(self, wall: float) -> None:
+        if wall - self._hb_wall >= 1.0:
+            self._hb_wall = wall
+            self.plant.send_heartbeat()
+            base, custom, status = self.commander.heartbeat()
+            for link in self.links:
+                link.send(gm.heartbeat(link.mav, base, custom, status))
+        if self.last_state_wall is not None and not self.state_lost and \
+                wall - self.last_state_wall > self.state_timeout_s:
+            self.state_lost = True
+            self.commander.state_lost(self.vehicle_t)
+            self._flush_texts()
+            self.log(f"state feed lost at t={self.vehicle_t:.3f} s (no ODOMETRY for {self.state_timeout_s} s)")
+
+    def _run_lockstep(self) -> None:
+        fds = self._fds()
+        plant_fd = self.plant.fileno()
+        while self.running:
+            wall = time.monotonic()
+            self._wall_duties(wall)
+            # Busy-poll the plant socket briefly (its next state usually comes within ~50 µs), then sleep.
+            ready = self._spin(plant_fd, self.spin_s)
+            if not ready:
+                try:
+                    r, _, _ = select.select(fds, [], [], 0.05)
+                except InterruptedError:
+                    continue
+                ready = bool(r)
+            if not ready:
+                continue
+            self._service_gcs()
+            st = self.plant.poll()
+            if st is not None:
+                self._on_state(st, budget_s=0.0)
+
+    def _run_free(self) -> None:
+        import ctypes
+        try:  # timer slack 1 ns: sleep wakes ~50 µs earlier on this kind of VM (transport-facts §4)
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)
+        except Exception:
+            pass
+        period = 1.0 / self.rate_hz
+        fds = self._fds()
+        next_t = time.monotonic()
+        last_wall = None
+        while self.running:
+            # sleep until just before the deadline, serving the GCS links meanwhile, then spin
+            while True:
+                now = time.monotonic()
+                remaining = next_t - now - self.spin_s
+                if remaining <= 0:
+                    break
+                try:
+                    r, _, _ = select.select(fds, [], [], remaining)
+                except InterruptedError:
+                    r = []
+                if r:
+                    self._service_gcs()
+            while time.monotonic() < next_t:
+                pass
+            wall = time.monotonic()
+            if wall - next_t > period:
+                self.stats.overruns += 1
+                next_t = wall  # fell behind: do not try to catch up with a burst
+            next_t += period
+            self._wall_duties(wall)
+            self._service_gcs()
+            st = self.plant.poll()
+            if st is not None:
+                self.state = st
+                self.last_state_wall = wall
+                if self.state_lost:
+                    self._state_back()
+            self.vehicle_t = wall - self.boot_wall
+            # Δt is the measured period, bounded so one host stall cannot kick the adaptive law.
+            dt = period if last_wall is None else min(max(wall - last_wall, 0.2 * period), 5.0 * period)
+            last_wall = wall
+            if self.state is not None:
+                self._step(self.state, self.vehicle_t, dt, wall, budget_s=period)
+
+    @staticmethod
+    def _spin(fd, spin_s) -> bool:
+        if spin_s <= 0:
+            return False
+        end = time.perf_counter() + spin_s
+        while time.perf_counter() < end:
+            r, _, _ = select.select([fd], [], [], 0)
+            if r:
+                return True
+        return False
+
+    def _state_back(self):
+        self.state_lost = False
+        self.commander.state_restored(self.vehicle_t)
+        self._flush_texts()
+        self.log(f"state feed restored at t={self.vehicle_t:.3f} s")
+
+    def _on_state(self, st, budget_s: float) -> None:
+        wall = time.monotonic()
+        self.last_state_wall = wall
+        if self.state_lost:
+            self._state_back()
+        t = st.t_usec * 1e-6
+        if self.prev_t_usec is None or st.t_usec <= self.prev_t_usec:
+            dt = 1.0 / self.rate_hz  # first state, or the plant restarted
+        else:
+            dt = (st.t_usec - self.prev_t_usec) * 1e-6
+        self.prev_t_usec = st.t_usec
+        self.state = st
+        self.vehicle_t = t
+        self._step(st, t, dt, wall, budget_s)
+
+    def _step(self, st, t: float, dt: float, wall0: float, budget_s: float) -> None:
+        cmdr = self.commander
+        cmdr.on_state(t, st.x, st.v, st.q, st.w)
+        last_f = self.last_out.tracking.f if self.last_out is not None else None
+        tick = cmdr.tick(t, thrust=last_f, hover_thrust=self.ctrl.law.m_hat * self.ctrl.g)
+        self.last_tick = tick
+        out = None
+        ref = None
+        if tick.armed:
+            ref = tick.sample
+            out = self.ctrl.step(st.x, st.v, st.q, st.w, ref, dt, adapt=tick.adapt_allowed)
+            motors = out.mix.commands
+            if not out.finite:
+                self._statustext(SEV_CRITICAL, "Failsafe: non-finite control, motors cut, estimate frozen")
+        else:
+            motors = ZERO4
+        self.plant.send_actuators(st.t_usec, motors, tick.armed)
+        self.last_motors, self.last_out, self.last_ref = motors, out, ref
+        if tick.armed != self.last_armed:
+            self.last_armed = tick.armed
+            self.log(f"{'armed' if tick.armed else 'disarmed'} at t={t:.3f} s")
+        if tick.nav_state != self._last_nav:
+            self._last_nav = tick.nav_state
+            self.log(f"mode {tick.nav_state.name} at t={t:.3f} s")
+            self._send_heartbeats()
+        for sev, text in tick.statustexts:
+            self._statustext(sev, text)
+        self._send_streams(t, st, ref)
+        wall1 = time.monotonic()
+        self.stats.tick(wall0, wall1, budget_s)
+        if self.telemetry is not None:
+            self.telemetry.publish_tick(t, st, ref, out, tick, self.ctrl, self.stats, dt,
+                                        custom_mode=self.commander.heartbeat()[1])
+
+    # ---- GCS side ------------------------------------------------------------------------------------
+    def _send_heartbeats(self):
+        base, custom, status = self.commander.heartbeat()
+        for link in self.links:
+            link.send(gm.heartbeat(link.mav, base, custom, status))
+
+    def _statustext(self, severity, text):
+        self.log(f"statustext: {text}")
+        for link in self.links:
+            link.send(gm.statustext(link.mav, severity, text))
+
+    def _flush_texts(self):
+        """STATUSTEXTs the commander queued outside a control step (e.g. a refused command)."""
+        for sev, text in self.commander.drain_statustext():
+            self._statustext(sev, text)
+
+    def _send_streams(self, t: float, st, ref) -> None:
+        """Stream messages due now, serviced on a 10 ms grid of vehicle time (PX4's mavlink loop runs
+        at about that period), so everything due in one slot leaves in one datagram per link."""
+        slot = int(t * STREAM_SLOTS_PER_S)
+        if slot == self._stream_slot:
+            return
+        self._stream_slot = slot
+        t_ms = int(t * 1000) & 0xFFFFFFFF
+        for link in self.links:
+            for msgid in link.streams.due(t + STREAM_SLACK_S):
+                self._send_message(link, msgid, t_ms, st, ref, queue=True)
+            link.flush()
+
+    def _send_message(self, link, msgid, t_ms, st, ref, addr=None, queue=False) -> bool:
+        m = link.mav
+        send = link.queue if queue else (link.send if addr is None else (lambda msg: link.send_to(msg, addr)))
+        if msgid == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            law = self.ctrl.law
+            for name, value in zip(ESTIMATE_NAMES, (law.m_hat,) + tuple(J_bar(law.J_hat))):
+                send(gm.named_value_float(m, t_ms, name, value))
+            return True
+        if msgid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            send(gm.autopilot_version(m, uid=0x6765_6F00 + self.sysid))
+            return True
+        if msgid == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            base, custom, status = self.commander.heartbeat()
+            send(gm.heartbeat(m, base, custom, status))
+            return True
+        if msgid == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            send(gm.sys_status(m, armable=self.commander.armable(), healthy=not self.state_lost))
+            return True
+        if msgid == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            send(gm.extended_sys_state(m, self.commander.extended_sys_state()[1]))
+            return True
+        if msgid == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            home = self.commander.home
+            if home is None:
+                home = st.x if st is not None else (0.0, 0.0, 0.0)
+            send(gm.home_position(m, int(self.vehicle_t * 1e6), self.origin, home))
+            return True
+        if st is None:
+            return False
+        if msgid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            send(gm.local_position_ned(m, t_ms, st.x, st.v))
+        elif msgid == mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            send(gm.attitude_quaternion(m, t_ms, st.q, st.w))
+        elif msgid == mav.MAVLINK_MSG_ID_ATTITUDE:
+            send(gm.attitude(m, t_ms, st.q, st.w))
+        elif msgid == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            home = self.commander.home or (0.0, 0.0, 0.0)
+            send(gm.global_position_int(m, t_ms, self.origin, home[2], st.x, st.v, st.q))
+        elif msgid == mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            if ref is None:
+                return False
+            send(gm.position_target_local_ned(m, t_ms, ref))
+        else:
+            return False
+        return True
+
+    def _service_gcs(self) -> None:
+        for link in self.links:
+            for msg, addr in link.receive():
+                try:
+                    self._handle_gcs(link, msg, addr)
+                except Exception as e:  # a daemon never dies of its input
+                    link.codec.rejects["handler_error"] += 1
+                    self.log(f"{link.name}: dropped {msg.get_type()} from {addr[0]}:{addr[1]}: {e!r}")
+
+    def _handle_gcs(self, link, msg, addr) -> None:
+        mid = msg.get_msgId()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (self.sysid, 1):
+            return  # PX4 ignores its own messages
+        t = self.vehicle_t
+        if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            pass  # GCS liveness (for a GCS-loss failsafe) is tracked by the commander in a later step
+        elif mid == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            self.commander.on_setpoint(t, msg)
+            self._flush_texts()
+        elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
+            self._handle_command(link, msg, addr, src)
+        elif mid == mav.MAVLINK_MSG_ID_SET_MODE:
+            if msg.target_system in (0, self.sysid):
+                self.commander.handle_set_mode(t, msg.base_mode, msg.custom_mode, target_system=msg.target_system)
+                self._flush_texts()
+                self._send_heartbeats()
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
+                for pv in self.params.list_messages():
+                    link.send_to(link.mav.param_value_encode(*pv.mavlink_args()), addr)
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
+                pv = self.params.read(_text(msg.param_id), msg.param_index)
+                if pv is not None:
+                    link.send_to(link.mav.param_value_encode(*pv.mavlink_args()), addr)
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_SET:
+            if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
+                pv, text = self.params.set(msg.param_id, msg.param_value, msg.param_type)
+                if text:
+                    link.send_to(gm.statustext(link.mav, SEV_WARNING, text), addr)
+                if pv is not None:
+                    for l in self.links:  # PX4 broadcasts the new value
+                        l.send(l.mav.param_value_encode(*pv.mavlink_args()))
+        elif mid == mav.MAVLINK_MSG_ID_PING:
+            if msg.target_system == 0 and msg.target_component == 0:
+                link.send_to(link.mav.ping_encode(msg.time_usec, msg.seq, src[0], src[1]), addr)
+        elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:
+                now_ns = int((time.monotonic() - self.boot_wall) * 1e9) if not self.lockstep else int(t * 1e9)
+                link.send_to(link.mav.timesync_encode(now_ns, msg.ts1, src[0], src[1]), addr)
+        elif mid == mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            link.send_to(link.mav.mission_count_encode(src[0], src[1], 0, msg.mission_type), addr)
+
+    def _handle_command(self, link, msg, addr, src) -> None:
+        if msg.get_msgId() == mav.MAVLINK_MSG_ID_COMMAND_INT:
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
+        else:
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        cmd = msg.command
+        target = (msg.target_system, msg.target_component)
+        if target[0] not in (0, self.sysid):
+            return  # addressed to another system: not ours to answer
+        result = mav.MAV_RESULT_UNSUPPORTED
+        after = None
+        if cmd in STREAM_COMMANDS:
+            if command_target_ok(cmd, target[0], target[1], self.sysid, 1):
+                result, after = self._stream_command(link, cmd, p, addr)
+            else:
+                result = mav.MAV_RESULT_FAILED
+        else:
+            res = self.commander.handle_command(self.vehicle_t, cmd, p, source=src, target=target)
+            self._flush_texts()
+            if res is not None:
+                if res.result is None:
+                    return  # our own command echoed back: no ACK
+                result = res.result
+        link.send_to(gm.command_ack(link.mav, cmd, result, src[0], src[1]), addr)
+        if after is not None:
+            after()
+        if cmd in (mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_NAV_TAKEOFF,
+                   mav.MAV_CMD_NAV_LAND) and result == mav.MAV_RESULT_ACCEPTED:
+            self._send_heartbeats()  # clients confirm modes and arming from the heartbeat
+
+    def _stream_command(self, link, cmd, p, addr):
+        st, ref = self.state, self.last_ref
+        t_ms = int(self.vehicle_t * 1000) & 0xFFFFFFFF
+        if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msgid, interval = _round(p[0]), p[1]
+            if msgid is None or not math.isfinite(interval):
+                return mav.MAV_RESULT_DENIED, None
+            ok = link.streams.set_interval(msgid, interval, self.vehicle_t)
+            return (mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_UNSUPPORTED), None
+        if cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msgid = _round(p[0])
+            iv = link.streams.interval_us(msgid) if msgid is not None else -1
+            return mav.MAV_RESULT_ACCEPTED, (lambda: link.send_to(link.mav.message_interval_encode(msgid or 0, int(iv)),
+                                                                  addr))
+        if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            msgid = mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        elif cmd == mav.MAV_CMD_GET_HOME_POSITION:
+            msgid = mav.MAVLINK_MSG_ID_HOME_POSITION
+        else:
+            msgid = _round(p[0])
+        if msgid is None:
+            return mav.MAV_RESULT_DENIED, None
+        # Answer after the ACK, as PX4 does; unknown messages are UNSUPPORTED.
+        probe = self._can_send(msgid, st, ref)
+        if not probe:
+            return mav.MAV_RESULT_UNSUPPORTED, None
+        return mav.MAV_RESULT_ACCEPTED, (lambda: self._send_message(link, msgid, t_ms, st, ref, addr))
+
+    @staticmethod
+    def _can_send(msgid, st, ref) -> bool:
+        always = {mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                  mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                  mav.MAVLINK_MSG_ID_HOME_POSITION}
+        with_state = {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                      mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
+        if msgid in always:
+            return True
+        if msgid in with_state:
+            return st is not None
+        if msgid == mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            return ref is not None
+        return False
+
+    # ---- shutdown ------------------------------------------------------------------------------------
+    def final_line(self) -> str:
+        rej = {}
+        for l in self.links:
+            for k, v in l.rejects().items():
+                rej[f"{l.name}.{k}"] = v
+        for k, v in self.plant.rejects().items():
+            rej[f"plant.{k}"] = v
+        return (f"fcu instance {self.instance} exiting: steps={self.stats.steps} t={self.vehicle_t:.3f} s "
+                f"overruns={self.stats.overruns} mean_compute_us={1e6 * self.stats.sum_compute_s / max(1, self.stats.steps):.1f} "
+                f"max_compute_us={1e6 * self.stats.max_compute_s:.0f} plant_duplicates={self.plant.duplicates} rejects={rej}")
+
+    def close(self) -> None:
+        if getattr(self, "telemetry", None) is not None:
+            self.telemetry.close()
+            self.telemetry = None
+        for l in self.links:
+            l.close()
+        self.plant.close()
+
+
+def _text(field) -> str:
+    if isinstance(field, bytes):
+        field = field.decode(errors="replace")
+    return field.split("\x00", 1)[0]
+
+
+def _round(x):
+    if x is None or not math.isfinite(x):
+        return None
+    return int(round(x))

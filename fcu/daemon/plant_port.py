@@ -1,0 +1,98 @@
+"""The fcu side of the plant link (MAVLink 2 over UDP), as PX4's simulator_mavlink module does it.
+
+The fcu sends HEARTBEAT to the plant port (4560 + N) at start and at 1 Hz; the plant locks to that
+address and answers with ODOMETRY (world NED position/velocity, w-x-y-z body FRD -> NED attitude,
+FRD body rates, ``time_usec`` = sim time). Each control step answers one state with
+HIL_ACTUATOR_CONTROLS carrying that state's ``time_usec``. A state re-sent by the plant (same stamp,
+after a lost answer) gets the cached answer again, so the controller never steps twice for one state.
+"""
+from __future__ import annotations
+
+import socket
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as mav
+
+from geoadapt.mavlink_codec import MavCodec
+from geoadapt.plant_link import decode_odometry, encode_actuators
+from geoadapt.udp import UdpEndpoint
+
+ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+class PlantState(NamedTuple):
+    t_usec: int
+    x: tuple
+    q: tuple
+    v: tuple
+    w: tuple
+
+
+class PlantPort:
+    def __init__(self, host: str, plant_port: int, sysid: int, compid: int = 1, lockstep: bool = True):
+        self.ep = UdpEndpoint(host, 0, remotes=[(host, plant_port)], track_peers=False)
+        self.plant_addr = (socket.gethostbyname(host), plant_port)
+        self.codec = MavCodec(sysid, compid)
+        self.sysid, self.compid = sysid, compid
+        self.lockstep = lockstep
+        self.seq = 0
+        self.last_t_usec = None
+        self._answer = None  # (t_usec, frame) of the last command sent
+        self.states = 0
+        self.duplicates = 0
+        self.restarts = 0
+        self.foreign = 0
+        self.plant_heartbeats = 0
+
+    def fileno(self) -> int:
+        return self.ep.fileno()
+
+    def send_heartbeat(self) -> None:
+        m = self.codec.mav.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4,
+                                            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_ACTIVE)
+        self.ep.send(self.codec.encode(m))
+
+    def poll(self):
+        """Drain the socket; return the newest *new* state (PlantState) or None. Never raises."""
+        newest = None
+        for data, addr in self.ep.recv_all():
+            if addr[:2] != self.plant_addr:  # only our plant may feed the controller
+                self.foreign += 1
+                continue
+            got = decode_odometry(data)
+            if got is None:
+                for msg in self.codec.decode_datagram(data):  # slow path: counts rejects by reason
+                    if msg.get_msgId() == mav.MAVLINK_MSG_ID_HEARTBEAT:
+                        self.plant_heartbeats += 1
+                    elif msg.get_msgId() == mav.MAVLINK_MSG_ID_ODOMETRY:
+                        self.codec.rejects["odometry_frame"] += 1  # valid MAVLink but not our frames
+                continue
+            t_usec = got[3]
+            if self.last_t_usec is not None:
+                if t_usec == self.last_t_usec:
+                    self.duplicates += 1
+                    if self._answer is not None and self._answer[0] == t_usec:
+                        self.ep.send(self._answer[1])  # our answer was lost: repeat it
+                    continue
+                if t_usec < self.last_t_usec:
+                    self.restarts += 1  # plant restarted: its clock began again
+            newest = PlantState(t_usec, got[4], got[5], got[6], got[7])
+            self.last_t_usec = t_usec
+        if newest is not None:
+            self.states += 1
+        return newest
+
+    def send_actuators(self, t_usec: int, controls4, armed: bool) -> None:
+        self.seq = (self.seq + 1) & 0xFF
+        try:
+            frame = encode_actuators(self.seq, self.sysid, self.compid, t_usec, controls4, armed, self.lockstep)
+        except ValueError:  # non-finite: never reaches a motor
+            frame = encode_actuators(self.seq, self.sysid, self.compid, t_usec, ZERO4, False, self.lockstep)
+        self._answer = (t_usec, frame)
+        self.ep.send(frame)
+
+    def rejects(self) -> dict:
+        return dict(self.codec.rejects)
+
+    def close(self) -> None:
+        self.ep.close()
