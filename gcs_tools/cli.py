@@ -16,6 +16,7 @@ TOOL_MODULES = (
     "gcs_tools.telemetry_view",
     "gcs_tools.record",
     "gcs_tools.plot",
+    "gcs_tools.faultproxy",
 )
 
 
