@@ -97,7 +97,7 @@ _SEED_J = ((0.08, 0.0, 0.0), (0.0, 0.08, 0.0), (0.0, 0.0, 0.14))
 _SEED_J_HAT = ((0.07, 0.0, 0.0), (0.0, 0.07, 0.0), (0.0, 0.0, 0.13))
 
 PAYLOAD_EVENT_ITEMS: tuple[Key, ...] = (
-    Key("t_s", FLOAT, None, "Simulated time of the event, from the start of the run.", "s", ge=0.0, required=True),
+    Key("t_s", FLOAT, None, "Time of the event after launch (the release of the launch clamp at the first armed command; t = 0 of `gcs simulate`).", "s", ge=0.0, required=True),
     Key("mass_scale", FLOAT, 1.0, "New true mass = mass_scale x vehicle.mass (relative to vehicle.mass, not cumulative).", gt=0.0),
     Key("inertia_scale", FLOAT, 1.0, "New true inertia = inertia_scale x vehicle.inertia (not cumulative).", gt=0.0),
     Key("mass", FLOAT, None, "Absolute new true mass; wins over mass_scale.", "kg", gt=0.0, nullable=True),
@@ -232,6 +232,9 @@ SCHEMA: tuple[Key, ...] = (
     ),
     Key("scenario.trajectory.yaw0", FLOAT, 0.0, "Desired yaw at t = 0: ψ_d = yaw0 + yaw_rate t; b1d = [cos ψ_d, sin ψ_d, 0].", "rad"),
     Key("scenario.trajectory.yaw_rate", FLOAT, -0.1, "Desired yaw rate (seed eq 41: ψ_d = −t/10).", "rad/s"),
+    Key("scenario.trajectory.yaw_amplitude", FLOAT, 0.0,
+        "Amplitude A_ψ of an added heading oscillation ψ += A_ψ sin(ω_ψ t) (excites the yaw axis).", "rad", ge=0.0),
+    Key("scenario.trajectory.yaw_frequency", FLOAT, 0.0, "Frequency ω_ψ of the heading oscillation.", "rad/s", ge=0.0),
     # ---- plant (simulator)
     Key("plant.initial_state.position", VEC3, _ZERO3, "Initial position, world NED.", "m"),
     Key("plant.initial_state.velocity", VEC3, _ZERO3, "Initial velocity, world NED.", "m/s"),

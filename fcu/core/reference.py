@@ -42,11 +42,15 @@ class Lissajous:
     """The seed's eq 41 generalised: x_d,i(t) = c_i + A_i sin(ω_i t + φ_i), ψ_d(t) = ψ0 + ψ̇ t.
 
     The seed uses c = 0, A = (1, 1, 1), ω = (1/10, 1/10, 1/15), φ = (0, π/2, π/4), ψ0 = 0, ψ̇ = -1/10.
+    An optional heading oscillation A_ψ sin(ω_ψ t) adds yaw acceleration (to excite the inertia estimate).
     All derivatives are analytic.
     """
 
     def __init__(self, center=ZERO3, amplitude=(1.0, 1.0, 1.0), frequency=(0.1, 0.1, 1 / 15),
-                 phase=(0.0, math.pi / 2, math.pi / 4), yaw0=0.0, yaw_rate=-0.1):
+                 phase=(0.0, math.pi / 2, math.pi / 4), yaw0=0.0, yaw_rate=-0.1, yaw_amplitude=0.0,
+                 yaw_frequency=0.0):
+        self.yaw_amplitude = float(yaw_amplitude)
+        self.yaw_frequency = float(yaw_frequency)
         self.center = tuple(float(c) for c in center)
         self.amplitude = tuple(float(a) for a in amplitude)
         self.frequency = tuple(float(w) for w in frequency)
@@ -64,8 +68,12 @@ class Lissajous:
             a.append(-A * w2 * sn)
             j.append(-A * w2 * w * cs)
             s.append(A * w2 * w2 * sn)
-        return RefSample(tuple(x), tuple(v), tuple(a), tuple(j), tuple(s),
-                         self.yaw0 + self.yaw_rate * t, self.yaw_rate, 0.0)
+        yaw, yaw_rate, yaw_acc = self.yaw0 + self.yaw_rate * t, self.yaw_rate, 0.0
+        if self.yaw_amplitude:
+            Ay, wy = self.yaw_amplitude, self.yaw_frequency
+            sn, cs = math.sin(wy * t), math.cos(wy * t)
+            yaw, yaw_rate, yaw_acc = yaw + Ay * sn, yaw_rate + Ay * wy * cs, -Ay * wy * wy * sn
+        return RefSample(tuple(x), tuple(v), tuple(a), tuple(j), tuple(s), yaw, yaw_rate, yaw_acc)
 
 
 class Hover:
@@ -85,7 +93,8 @@ def reference_from_config(cfg) -> Reference:
     if kind == "lissajous":
         return Lissajous(cfg["scenario.trajectory.center"], cfg["scenario.trajectory.amplitude"],
                          cfg["scenario.trajectory.frequency"], cfg["scenario.trajectory.phase"],
-                         cfg["scenario.trajectory.yaw0"], cfg["scenario.trajectory.yaw_rate"])
+                         cfg["scenario.trajectory.yaw0"], cfg["scenario.trajectory.yaw_rate"],
+                         cfg["scenario.trajectory.yaw_amplitude"], cfg["scenario.trajectory.yaw_frequency"])
     if kind == "hover":
         return Hover(cfg["scenario.trajectory.center"], cfg["scenario.trajectory.yaw0"])
     raise ValueError(f"scenario.trajectory.type: unknown trajectory {kind!r}")

@@ -69,7 +69,8 @@ def as_state(value: object) -> RigidBodyState:
 class Plant:
     """Quadrotor truth model. See the module docstring; attributes below are current truth.
 
-    clamped: launch clamp. While True the body is held at its current (initial) state; time, rotors and payload
+    clamped: launch clamp. While True the body is held at its current (initial) state; time and rotors keep running, payload
+        events wait (they count from the release);
     events still advance. `release()` ends it (the daemon releases at the first armed command).
     """
 
@@ -111,6 +112,7 @@ class Plant:
         self.substeps = substeps
         self.clamped = bool(clamped)
         self._time = 0.0
+        self._flight_time = 0.0  # time since the launch clamp opened: the clock of payload events
         self.last_wrench: tuple[float, Vec3] = (0.0, (0.0, 0.0, 0.0))
         self._apply_payload()  # events at t_s = 0 are in force from the start
 
@@ -197,13 +199,21 @@ class Plant:
                     state = ground.constrain(state, f, self._params, wind)
                 self._state = state
             self._time += h
-            if self._time + 1e-9 >= self.payload.next_time:
-                self._apply_payload()
+            if not self.clamped:
+                self._flight_time += h
+                if self._flight_time + 1e-9 >= self.payload.next_time:
+                    self._apply_payload()
 
     def _apply_payload(self) -> None:
-        change = self.payload.due(self._time)
+        change = self.payload.due(self._flight_time)
         if change is not None:
             self._params = RigidBodyParams(change[0], change[1], self._params.gravity)
+
+    @property
+    def flight_time(self) -> float:
+        """Simulated time since the launch clamp opened (s); payload events are scheduled on this clock, so a
+        scenario's event at t_s happens t_s after launch whether or not the vehicle waited on the ground."""
+        return self._flight_time
 
     def release(self) -> None:
         """Open the launch clamp: integrate from the held state from the next step on."""
