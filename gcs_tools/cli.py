@@ -11,6 +11,7 @@ import sys
 
 # Modules that provide sub-commands, in the order `gcs --help` lists them.
 TOOL_MODULES = (
+    "gcs_tools.run",
     "gcs_tools.simulate",
     "gcs_tools.flight",
     "gcs_tools.telemetry_view",

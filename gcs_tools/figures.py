@@ -18,3 +18,59 @@ def plot_flight_log(log, out_dir: str, title: str = "") -> list[str]:
         plot_divergence(log.t, log.divergence(), os.path.join(out_dir, "divergence.png")),
     ]
     return [str(p) for p in paths]
+
+
+def compare_variants(logs: dict, out_dir: str, title: str = "") -> list[str]:
+    """Side-by-side figures of several runs (the seed's Figure 1 against Figure 2): position and reference
+    per NED axis, ‖e_x‖, and m̂, Ĵ against the truth. ``logs`` maps variant name -> FlightLog."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    os.makedirs(out_dir, exist_ok=True)
+    names = list(logs)
+    out = []
+    fig = Figure(figsize=(5 * len(names), 8))
+    axes = fig.subplots(3, len(names), sharex=True, squeeze=False)
+    for j, name in enumerate(names):
+        lg = logs[name]
+        for i, lab in enumerate(("x (N)", "y (E)", "z (D)")):
+            ax = axes[i][j]
+            ax.plot(lg.t, lg.xd[:, i], "--", label="reference")
+            ax.plot(lg.t, lg.x[:, i], label="position")
+            ax.set_ylabel(f"{lab} [m]")
+            ax.grid(alpha=0.3)
+        axes[0][j].set_title(f"{name}")
+        axes[-1][j].set_xlabel("trajectory time [s]")
+    axes[0][0].legend(loc="best")
+    fig.suptitle(f"{title}: position vs reference (NED, +z down)" if title else "position vs reference")
+    FigureCanvasAgg(fig)
+    path = os.path.join(out_dir, "compare_position.png")
+    fig.savefig(path, dpi=100)
+    out.append(path)
+
+    fig = Figure(figsize=(10, 9))
+    ax_e, ax_m, ax_j = fig.subplots(3, 1, sharex=True)
+    for name in names:
+        lg = logs[name]
+        ax_e.semilogy(lg.t, np.maximum(np.linalg.norm(lg.ex, axis=1), 1e-6), label=name)
+        ax_m.plot(lg.t, lg.m_hat, label=f"m̂ {name}")
+        for k, lab in enumerate(("Jxx", "Jyy", "Jzz")):
+            ax_j.plot(lg.t, lg.J_hat[:, k], label=f"{lab} {name}")
+    first = logs[names[0]]
+    ax_m.plot(first.t, first.m_true, "k--", label="m (truth)")
+    for k in range(3):
+        ax_j.plot(first.t, first.J_true[:, k], "k--", lw=0.8, label="J (truth)" if k == 0 else None)
+    ax_e.set_ylabel("‖e_x‖ [m]")
+    ax_m.set_ylabel("mass [kg]")
+    ax_j.set_ylabel("inertia [kg m²]")
+    ax_j.set_xlabel("trajectory time [s]")
+    for ax in (ax_e, ax_m, ax_j):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8, ncol=2)
+    fig.suptitle(f"{title}: tracking error and estimates" if title else "tracking error and estimates")
+    FigureCanvasAgg(fig)
+    path = os.path.join(out_dir, "compare_error_estimate.png")
+    fig.savefig(path, dpi=100)
+    out.append(path)
+    return out

@@ -1,0 +1,52 @@
+"""DIR/report.md for `gcs run`: the variants' figures and a table of their figures of merit."""
+from __future__ import annotations
+
+import os
+
+from .figures import compare_variants
+
+COLUMNS = (
+    ("rms_position_error_last10s_m", "RMS ‖e_x‖ last 10 s [m]", "{:.4g}"),
+    ("max_position_error_m", "max ‖e_x‖ [m]", "{:.3g}"),
+    ("final_mass_estimate_kg", "final m̂ [kg]", "{:.4f}"),
+    ("true_mass_kg", "true m [kg]", "{:.3f}"),
+    ("final_divergence", "final D(P‖P̂)", "{:.4g}"),
+    ("min_eig_P_hat", "min eig P̂", "{:.3g}"),
+    ("lockstep_stalls", "lockstep stalls", "{}"),
+    ("dropped_telemetry", "dropped telemetry", "{}"),
+    ("real_time_factor", "real-time factor", "{:.1f}"),
+)
+
+
+def write_report(result: dict, logs: dict, out_dir: str) -> dict:
+    from .plot import plot_mcap
+
+    figures = {}
+    for name, run in result["runs"].items():
+        figures[name] = [os.path.relpath(str(p), out_dir) for p in plot_mcap(run["recording"], os.path.join(out_dir, name),
+                                                                            log=lambda *_: None)]
+    figures["compare"] = [os.path.relpath(p, out_dir) for p in compare_variants(logs, out_dir, result["scenario"])]
+    lines = [f"# {result['scenario']}", "",
+             "Flown by `gcs run`: the real `plant` and `fcu` daemons over MAVLink 2 / UDP, the PX4 offboard client, "
+             "Zenoh telemetry recorded to MCAP. NED frame (+z down), SI units. Per-variant numbers in `summary.json`.",
+             "", "| variant | " + " | ".join(c[1] for c in COLUMNS) + " |",
+             "|---|" + "---|" * len(COLUMNS)]
+    for name, run in result["runs"].items():
+        cells = [fmt.format(run.get(key)) if run.get(key) is not None else "–" for key, _, fmt in COLUMNS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("")
+    for name, run in result["runs"].items():
+        ji = run["final_inertia_estimate"]
+        jt = run["true_inertia"]
+        rel = [abs(a - b) / abs(b) if b else abs(a - b) for a, b in zip(ji[:3], jt[:3])]
+        lines.append(f"- **{name}**: final Ĵ = [{', '.join(f'{v:.4f}' for v in ji)}] vs J = "
+                     f"[{', '.join(f'{v:.4f}' for v in jt)}] (diagonal off by "
+                     f"{', '.join(f'{100 * r:.1f} %' for r in rel)}); mean e_x over the last 10 s = "
+                     f"[{', '.join(f'{v:.4f}' for v in run['mean_position_error_last10s_m'])}] m")
+    lines += ["", "## Comparison", ""]
+    lines += [f"![{os.path.basename(p)}]({p})" for p in figures["compare"]]
+    for name in result["runs"]:
+        lines += ["", f"## {name}", ""] + [f"![{os.path.basename(p)}]({p})" for p in figures[name]]
+    with open(os.path.join(out_dir, "report.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return figures
