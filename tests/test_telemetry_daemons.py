@@ -1,0 +1,108 @@
+"""Zenoh telemetry from the real daemons: completeness at 500 Hz in real time, MCAP content, plots, shutdown."""
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from daemons import SEED, Daemons
+from fcu.core.reference import reference_from_config
+from gcs_tools.flight import fly_trajectory
+from gcs_tools.mcap_io import load_topics, summary
+from gcs_tools.offboard_client import OffboardClient, offboard_url
+from gcs_tools.plot import plot_mcap
+from gcs_tools.record import record_to_mcap
+from geoadapt.config import load_config
+from geoadapt.telemetry.session import tool_config
+from geoadapt.telemetry.types import FCU_TOPICS, PLANT_TOPICS
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def real_time_flight(tmp_path_factory):
+    """30 s of the seed trajectory at real time (plant.speed_factor = 1), recorded by a separate session."""
+    out = tmp_path_factory.mktemp("tel")
+    path = out / "flight.mcap"
+    cfg = load_config(SEED, variant="adaptive")
+    lpn = []
+    with Daemons(variant="adaptive", overrides=["plant.speed_factor=1"]) as d:
+        stop = threading.Event()
+        res = {}
+        rec = threading.Thread(target=lambda: res.setdefault(
+            "stats", record_to_mcap(tool_config(d.instance), path, stop, instance=d.instance, connect_timeout=20)))
+        rec.start()
+        c = OffboardClient(offboard_url(d.instance))
+        try:
+            c.wait_vehicle(20)
+            c.wait_vehicle_time(1.0)
+            fly_trajectory(c, reference_from_config(cfg), 30.0)
+            c.pump(0.3)
+            lpn = list(c.samples)
+        finally:
+            c.close()
+            stop.set()
+            rec.join(15)
+        steps_line = d.log("fcu")
+    return path, res.get("stats"), lpn, d.instance, out
+
+
+def test_subscriber_receives_every_fcu_sample_at_500_hz(real_time_flight):
+    path, stats, _lpn, inst, _ = real_time_flight
+    data = load_topics(path, inst)
+    for topic in ("fcu/state", "fcu/estimate", "fcu/control", "fcu/timing"):
+        t_us = np.round(data[topic]["_t"] * 1e6).astype(np.int64)
+        t_us = t_us[t_us >= t_us.min()]
+        expected = (t_us.max() - t_us.min()) // 2000 + 1  # one sample per 2 ms control tick
+        got = len(np.unique(t_us))
+        assert t_us.max() - t_us.min() > 25e6  # 25+ s of vehicle time recorded
+        assert got / expected >= 0.999, (topic, got, expected)
+
+
+def test_recording_has_every_channel_with_schema_and_matches_mavlink(real_time_flight):
+    path, _stats, lpn, inst, _ = real_time_flight
+    s = summary(path)
+    text = str(s)
+    for topic in FCU_TOPICS + PLANT_TOPICS:
+        assert f"geoadapt/{inst}/{topic}" in text, topic
+    data = load_topics(path, inst)
+    # the same state reached us on two independent paths: Zenoh fcu/state and MAVLink LOCAL_POSITION_NED
+    st = data["fcu/state"]
+    by_ms = {int(round(t * 1000)): p for t, p in zip(st["_t"], st["position"])}
+    matched = 0
+    for t, x, y, z in lpn:
+        p = by_ms.get(int(round(t * 1000)))
+        if p is not None:
+            assert np.allclose(p, (x, y, z), atol=1e-6), (t, p, (x, y, z))
+            matched += 1
+    assert matched > 500
+    est = data["fcu/estimate"]
+    assert est["m_hat"][-1] > 3.9  # converging toward 4 kg
+    assert np.all(est["p_hat_eigenvalues"] > 0)
+
+
+def test_gcs_plot_writes_figures(real_time_flight):
+    path, _stats, _lpn, inst, out = real_time_flight
+    files = plot_mcap(path, out / "figs", inst, log=lambda *_: None)
+    names = {f.name for f in files}
+    assert {"position.png", "errors.png", "estimate.png", "divergence.png", "timing.png"} <= names
+    assert all(f.stat().st_size > 5000 for f in files)
+
+
+def test_daemons_exit_quickly_on_sigterm_without_subscribers():
+    with Daemons() as d:
+        c = OffboardClient(offboard_url(d.instance))
+        try:
+            c.wait_vehicle(20)
+            c.wait_vehicle_time(0.5)
+        finally:
+            c.close()
+        for name in ("fcu", "plant"):
+            p = d.procs[name]
+            t0 = time.monotonic()
+            p.send_signal(signal.SIGTERM)
+            p.wait(10)
+            dt = time.monotonic() - t0
+            assert p.returncode == 0, (name, d.log(name)[-1500:])
+            assert dt < 1.0, (name, dt)
