@@ -106,7 +106,11 @@ class FcuApp:
         self.last_armed = False
         self._hb_wall = 0.0
         self._stream_slot = -1
+        self._rejects_seen = {}
+        self._rejects_logged_at = 0.0
         self._last_nav = None
+        self._last_offboard_lost = False
+        self._text_id = 0
         self.running = True
 
     # ---- parameters ----------------------------------------------------------------------------------
@@ -143,7 +147,8 @@ class FcuApp:
 
     def banner(self) -> str:
         eps = ", ".join(f"{l.name} {l.ep.local_addr[0]}:{l.ep.local_addr[1]} -> "
-                        + ",".join(f"{h}:{p}" for h, p in l.ep.remotes) for l in self.links)
+                        + ",".join(f"{h}:{p}" for h, p in l.ep.remotes)
+                        + (" (MAVLink 2 signing)" if l.codec.signing_enabled else "") for l in self.links)
         mode = "lockstep" if self.lockstep else f"free-running at {self.rate_hz} Hz"
         tel = self.telemetry.endpoint if self.telemetry else "off"
         return (f"fcu instance {self.instance}: sysid {self.sysid}, {mode}; plant link -> "
@@ -285,6 +290,12 @@ class FcuApp:
         if tick.armed != self.last_armed:
             self.last_armed = tick.armed
             self.log(f"{'armed' if tick.armed else 'disarmed'} at t={t:.3f} s")
+        if tick.failsafe.offboard_lost != self._last_offboard_lost:
+            self._last_offboard_lost = tick.failsafe.offboard_lost
+            if tick.failsafe.offboard_lost:  # the offboard gate fired at this tick
+                sp_t = cmdr.last_setpoint_time
+                self.log(f"offboard signal lost at t={t:.3f} s: last setpoint at t="
+                         + (f"{sp_t:.3f} s" if sp_t is not None else "never"))
         if tick.nav_state != self._last_nav:
             self._last_nav = tick.nav_state
             self.log(f"mode {tick.nav_state.name} at t={t:.3f} s")
@@ -306,8 +317,10 @@ class FcuApp:
 
     def _statustext(self, severity, text):
         self.log(f"statustext: {text}")
+        self._text_id = self._text_id % 65535 + 1  # id of a chunked text: 1..65535, 0 = single message
         for link in self.links:
-            link.send(gm.statustext(link.mav, severity, text))
+            for msg in gm.statustext_chunks(link.mav, severity, text, self._text_id):
+                link.send(msg)
 
     def _flush_texts(self):
         """STATUSTEXTs the commander queued outside a control step (e.g. a refused command)."""
@@ -375,12 +388,35 @@ class FcuApp:
 
     def _service_gcs(self) -> None:
         for link in self.links:
-            for msg, addr in link.receive():
+            try:
+                received = link.receive()
+            except Exception as e:  # a daemon never dies of its input
+                link.codec.rejects["receive_error"] += 1
+                self.log(f"{link.name}: receive failed: {e!r}")
+                continue
+            for msg, addr in received:
                 try:
                     self._handle_gcs(link, msg, addr)
-                except Exception as e:  # a daemon never dies of its input
+                except Exception as e:
                     link.codec.rejects["handler_error"] += 1
                     self.log(f"{link.name}: dropped {msg.get_type()} from {addr[0]}:{addr[1]}: {e!r}")
+        self._log_rejects()
+
+    def _log_rejects(self) -> None:
+        """One line per second at most when malformed input was dropped (counts by reason since the last line)."""
+        wall = time.monotonic()
+        if wall - self._rejects_logged_at < 1.0:
+            return
+        total = {}
+        for src, counter, last in ([(l.name, l.codec.rejects, l.codec.last_reject) for l in self.links]
+                                   + [("plant", self.plant.codec.rejects, self.plant.codec.last_reject)]):
+            for k, v in counter.items():
+                total[(src, k)] = v
+        new = {k: v - self._rejects_seen.get(k, 0) for k, v in total.items() if v != self._rejects_seen.get(k, 0)}
+        if new:
+            self._rejects_logged_at = wall
+            self._rejects_seen = total
+            self.log("dropped malformed input: " + ", ".join(f"{src}.{k}={v}" for (src, k), v in sorted(new.items())))
 
     def _handle_gcs(self, link, msg, addr) -> None:
         mid = msg.get_msgId()
@@ -392,6 +428,9 @@ class FcuApp:
             pass  # GCS liveness (for a GCS-loss failsafe) is tracked by the commander in a later step
         elif mid == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             self.commander.on_setpoint(t, msg)
+            self._flush_texts()
+        elif mid == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            self.commander.on_attitude_target(t, msg)  # refused with a reason (MAVSDK set_attitude*)
             self._flush_texts()
         elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
             self._handle_command(link, msg, addr, src)
@@ -413,7 +452,9 @@ class FcuApp:
             if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
                 pv, text = self.params.set(msg.param_id, msg.param_value, msg.param_type)
                 if text:
-                    link.send_to(gm.statustext(link.mav, SEV_WARNING, text), addr)
+                    self._text_id = self._text_id % 65535 + 1
+                    for m in gm.statustext_chunks(link.mav, SEV_WARNING, text, self._text_id):
+                        link.send_to(m, addr)
                 if pv is not None:
                     for l in self.links:  # PX4 broadcasts the new value
                         l.send(l.mav.param_value_encode(*pv.mavlink_args()))
@@ -426,6 +467,11 @@ class FcuApp:
                 link.send_to(link.mav.timesync_encode(now_ns, msg.ts1, src[0], src[1]), addr)
         elif mid == mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
             link.send_to(link.mav.mission_count_encode(src[0], src[1], 0, msg.mission_type), addr)
+        elif mid == mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
+                reply = gm.ftp_reply(msg.payload)
+                if reply is not None:
+                    link.send_to(gm.file_transfer_protocol(link.mav, src[0], src[1], reply), addr)
 
     def _handle_command(self, link, msg, addr, src) -> None:
         if msg.get_msgId() == mav.MAVLINK_MSG_ID_COMMAND_INT:
