@@ -18,6 +18,7 @@ TOOL_MODULES = (
     "gcs_tools.record",
     "gcs_tools.plot",
     "gcs_tools.faultproxy",
+    "gcs_tools.sweep",
 )
 
 

@@ -78,8 +78,9 @@ def simulate_variant(cfg, progress: Progress | None = None) -> tuple[FlightLog, 
         pstep(out.mix.commands, dt)
         if progress is not None and k % 500 == 0:
             progress.update(t)
-    eR_log[k_log] = eR_log[k_log - 1] if k_log else 0.0
-    k_log += 1
+    if steps % every == 0:  # the final state was logged at k == steps but had no control step: reuse e_R
+        eR_log[k_log] = eR_log[k_log - 1] if k_log else 0.0
+        k_log += 1
     wall = time.perf_counter() - wall0
     log = FlightLog(t_log[:k_log], x_log[:k_log], xd_log[:k_log], eR_log[:k_log], m_log[:k_log], J_log[:k_log],
                     mt_log[:k_log], Jt_log[:k_log], eig_log[:k_log])

@@ -103,3 +103,12 @@ def test_lyapunov_function_is_non_increasing_on_the_seed_scenario():
     assert V[-1] < 0.5 * V[0]
     # and it is not trivially flat: it decreases substantially while tracking converges
     assert V[t >= 1.0][0] - V[-1] > 0.5
+
+
+def test_log_has_no_uninitialised_row_when_duration_is_not_a_multiple_of_the_log_period():
+    from gcs_tools.simulate import simulate_variant
+    cfg = load_config(SEED, ["scenario.duration_s=0.503"], variant="adaptive")
+    log, stats = simulate_variant(cfg)
+    assert stats["steps"] == 252 or stats["steps"] == 251
+    assert np.all(np.isfinite(log.x)) and np.all(np.abs(log.x) < 10)
+    assert np.all(np.diff(log.t) > 0)
