@@ -19,6 +19,7 @@ TOOL_MODULES = (
     "gcs_tools.plot",
     "gcs_tools.faultproxy",
     "gcs_tools.sweep",
+    "gcs_tools.healthcheck",
 )
 
 

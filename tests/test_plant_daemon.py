@@ -381,14 +381,19 @@ def test_locks_to_the_first_heartbeat_and_holds_the_clamp_while_disarmed(spawn, 
         s = fcu.step(s, ZERO, armed=False)
         assert s[3] == (i + 1) * 2000  # exactly one period per answer
         assert s[4] == (1.0, 2.0, -3.0) and s[6] == (0.0, 0.0, 0.0)  # clamped: no fall under gravity
-    d.wait_line(r"payload event fired at t=0\.010 s: mass 5 kg")
+    # payload events count from the launch (the clamp's release), not from the start of the run
+    assert not any("payload event fired" in ln for ln in d.lines)
+    for _ in range(10):
+        s = fcu.step(s, ZERO, armed=True)  # released at t = 0.020 s
+    d.wait_line(r"payload event fired at t=0\.030 s: mass 5 kg")
     assert fcu.heartbeats, "the plant heartbeats its peer"
     hb = fcu.heartbeats[0]
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1 + d.instance, 200)
     assert hb.autopilot == mavlink2.MAV_AUTOPILOT_INVALID and hb.base_mode == 0 and hb.custom_mode == 0
     rc, st = d.stop()
     assert rc == 0
-    assert st["steps"] == 10 and st["sim_time_s"] == pytest.approx(0.02) and st["clamped"] is True
+    assert st["steps"] == 20 and st["sim_time_s"] == pytest.approx(0.04) and st["clamped"] is False
+    assert st["released_at_s"] == pytest.approx(0.02)
     assert st["stalls"] == 0 and st["stale_commands"] == 0 and st["internal_errors"] == 0
 
 

@@ -42,6 +42,8 @@ def main(argv=None) -> int:
     def log(line: str) -> None:
         print(f"fcu[{args.instance}]: {line}", flush=True)
 
+    from geoadapt.mavlink_codec import SigningKeyError
+
     from .app import FcuApp  # after config validation: a bad file fails fast and binds nothing
 
     try:
@@ -51,6 +53,9 @@ def main(argv=None) -> int:
         return 2
     except ConfigError as e:
         print(f"fcu: config error: {e}", file=sys.stderr)
+        return 2
+    except SigningKeyError as e:
+        print(f"fcu: config error: fcu.gcs.signing_key_file: {e}", file=sys.stderr)
         return 2
 
     def stop(signum, _frame):
@@ -62,6 +67,9 @@ def main(argv=None) -> int:
         app.run()
     finally:
         app.close()
+    if argv is None:  # run as a program (not called from a test): skip finalisation, see process_exit
+        from geoadapt.process_exit import hard_exit
+        hard_exit(0)
     return 0
 
 

@@ -121,10 +121,14 @@ def main(argv: list[str] | None = None) -> int:
     # installed first, so a signal during start-up still ends in a clean exit 0
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return _serve(args, stop)
+        code = _serve(args, stop)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+    if argv is None:  # run as a program (not called from a test): skip finalisation, see process_exit
+        from geoadapt.process_exit import hard_exit
+        hard_exit(code)
+    return code
 
 
 def _serve(args: argparse.Namespace, stop: dict) -> int:
