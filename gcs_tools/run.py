@@ -172,7 +172,11 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False) 
             if prog is not None:
                 prog.update(t)
 
-        flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=progress)
+        try:
+            flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=progress)
+        except (TimeoutError, CommandError):
+            kids.check()  # a child that died explains a stopped clock or a lost command better
+            raise
         client.pump(0.3)  # let the last telemetry arrive
         if prog is not None:
             prog.done()
