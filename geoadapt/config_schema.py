@@ -300,6 +300,12 @@ SCHEMA: tuple[Key, ...] = (
     Key("fcu.geodetic_origin", FLOATS, (47.397742, 8.545594, 488.0),
         "Geodetic position of the local NED origin: [latitude deg, longitude deg, altitude m AMSL] "
         "(PX4 SITL's default home).", length=3),
+    Key("fcu.gcs.signing_key_file", STR, None,
+        "MAVLink 2 signing on the GCS link (14550 + N) only: path of the 32-byte secret key (32 raw bytes, 64 hex "
+        "digits, or PX4's 40-byte mavlink-signing-key.bin with its timestamp). With a key, every frame the fcu "
+        "sends there is signed and unsigned or badly signed frames are dropped except HEARTBEAT and RADIO_STATUS; "
+        "absent = no signing (the default). The offboard-API link (14540 + N) is never signed: MAVSDK cannot sign.",
+        nullable=True),
 )
 
 CHECKS: tuple[Check, ...] = (

@@ -113,6 +113,8 @@ def test_every_schema_default_validates_and_types_are_python_natives():
     cfg = default_config()
     for spec in SCHEMA:
         v = cfg[spec.name]
+        if v is None and spec.nullable:  # an optional key left unset (e.g. fcu.gcs.signing_key_file)
+            continue
         if spec.type == "float":
             assert type(v) is float, spec.name
         elif spec.type == "int":

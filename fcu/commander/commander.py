@@ -127,7 +127,7 @@ class TickOutput(NamedTuple):
     nav_state: NavState
     reference: BlendedReference
     sample: object  # fcu.core.reference.RefSample at now
-    adapt_allowed: bool  # False when disarmed, on the ground, or without state
+    adapt_allowed: bool  # False when disarmed, on or touching the ground (landed.py), or without state
     landed_state: int  # MAV_LANDED_STATE
     failsafe: FailsafeFlags
     statustexts: tuple  # ((MAV_SEVERITY, text), ...) to send now
@@ -221,6 +221,11 @@ class Commander:
     @property
     def failsafe(self) -> FailsafeFlags:
         return FailsafeFlags(self._offboard_lost, self._state_lost, self._action_at is not None)
+
+    @property
+    def last_setpoint_time(self) -> float | None:
+        """Vehicle time (s) at which the last valid setpoint arrived (the offboard signal), None before any."""
+        return self._sp_time
 
     def offboard_signal_fresh(self, now) -> bool:
         """A valid setpoint arrived less than COM_OF_LOSS_T ago (PX4's offboard_control_signal_lost == False)."""
@@ -452,7 +457,7 @@ class Commander:
         sample = self._ref.sample(now)
         if self._x is not None and not self._state_lost:
             self._landed_state = self._land.update(now, self._armed, self._nav, self._x[2], self._v[2], thrust,
-                                                   hover_thrust, sample.x[2])
+                                                   hover_thrust, sample.x[2], sample.v[2])
         elif not self._armed:
             self._landed_state = ON_GROUND
         if self._armed:
@@ -470,7 +475,9 @@ class Commander:
                     sample = self._ref.sample(now)
             else:
                 self._landed_since = None
-        adapt = self._armed and self._landed_state != ON_GROUND and not self._state_lost
+        # Not on the ground, and not touching it: adaptation stops at ground contact (see landed.py).
+        adapt = (self._armed and self._landed_state != ON_GROUND and not self._land.ground_contact
+                 and not self._state_lost)
         return TickOutput(self._armed, self._nav, self._ref, sample, adapt, self._landed_state, self.failsafe,
                           tuple(self.drain_statustext()), self._offboard_since)
 

@@ -11,8 +11,15 @@ A deliberately simple rule (not PX4's land detector), with hysteresis through a 
     * the commanded collective thrust is well below the hover estimate: f < `low_thrust_ratio`·m̂g
       (0.7; when both are given), or
     * in AUTO.LAND, the land reference keeps descending while the vehicle does not: the reference
-      is more than `ref_below` (0.3 m) below the vehicle.
+      is more than `ref_below` (0.3 m) below the vehicle, or descends more than `ref_faster`
+      (0.3 m/s) faster than the vehicle (the plant's touch-down is inelastic: v = 0 at contact).
   A hovering vehicle holds ~m̂g or more, and one that follows a descent moves, so neither holds in flight.
+- `ground_contact`: that contact condition held at the last update (or the vehicle is landed). Like
+  PX4's ground-contact stage, which stops the position controller's integrators, it is what the
+  commander uses to stop the adaptive law at once on touch-down: the land reference goes on descending
+  into the ground, and the growing tracking error would otherwise be read as a mass estimate far too
+  large and drive m̂ to its lower bound within a fraction of a second (leaving a vehicle that cannot take
+  off again).
 
 MAV_LANDED_STATE (as PX4's EXTENDED_SYS_STATE): landed → ON_GROUND (1); airborne → TAKEOFF (3) in
 AUTO.TAKEOFF, LANDING (4) in AUTO.LAND, else IN_AIR (2). NED: z down, vz > 0 descending.
@@ -38,16 +45,24 @@ class LandDetector:
     """Sticky landed/airborne flag from vertical motion, thrust vs hover estimate and the nav state."""
 
     def __init__(self, liftoff_height: float = 0.2, still_speed: float = 0.25, low_thrust_ratio: float = 0.7,
-                 ref_below: float = 0.3, contact_time: float = 0.5, free_space: bool = False):
+                 ref_below: float = 0.3, contact_time: float = 0.5, free_space: bool = False,
+                 ref_faster: float = 0.3):
         self.liftoff_height = float(liftoff_height)
         self.still_speed = float(still_speed)
         self.low_thrust_ratio = float(low_thrust_ratio)
         self.ref_below = float(ref_below)
+        self.ref_faster = float(ref_faster)
         self.contact_time = float(contact_time)
         self.free_space = bool(free_space)
         self.landed = True
         self.z_ground = None  # NED z where it last stood (m)
         self._contact_since = None
+        self._contact = False
+
+    @property
+    def ground_contact(self) -> bool:
+        """Landed, or the ground-contact condition held at the last update (see the module docstring)."""
+        return self.landed or self._contact
 
     def landed_state(self, nav_state) -> int:
         if self.landed:
@@ -58,8 +73,11 @@ class LandDetector:
             return LANDING
         return IN_AIR
 
-    def update(self, now, armed, nav_state, z=None, vz=None, thrust=None, hover_thrust=None, ref_z=None) -> int:
-        """Advance the detector; returns MAV_LANDED_STATE. z, vz NED (m, m/s); thrust, hover_thrust (N)."""
+    def update(self, now, armed, nav_state, z=None, vz=None, thrust=None, hover_thrust=None, ref_z=None,
+               ref_vz=None) -> int:
+        """Advance the detector; returns MAV_LANDED_STATE. z, vz NED (m, m/s); thrust, hover_thrust (N);
+        ref_z, ref_vz: the reference's NED z (m) and vz (m/s) now."""
+        self._contact = False
         if z is None or vz is None:  # no state yet: keep what we had
             return self.landed_state(nav_state)
         if not armed:
@@ -81,8 +99,12 @@ class LandDetector:
         if abs(vz) < self.still_speed:
             if thrust is not None and hover_thrust is not None and hover_thrust > 0.0:
                 contact = thrust < self.low_thrust_ratio * hover_thrust
-            if not contact and nav_state == NavState.AUTO_LAND and ref_z is not None:
-                contact = ref_z - z > self.ref_below
+            if not contact and nav_state == NavState.AUTO_LAND:
+                if ref_z is not None:
+                    contact = ref_z - z > self.ref_below
+                if not contact and ref_vz is not None:
+                    contact = ref_vz - vz > self.ref_faster
+        self._contact = contact
         if contact:
             if self._contact_since is None:
                 self._contact_since = now

@@ -22,7 +22,7 @@ from fcu.core.inertia import J_bar
 from . import gcs_messages as gm
 from .gcs_port import GcsPort
 from .plant_port import ZERO4, PlantPort
-from .streams import GCS_RATES_HZ, ONBOARD_RATES_HZ
+from .streams import link_rates
 from .telemetry import make_telemetry
 
 STREAM_SLOTS_PER_S = 100  # stream service period 10 ms of vehicle time
@@ -79,10 +79,7 @@ class FcuApp:
         self.plant = PlantPort(host, cfg["link.plant_port_base"] + instance, self.sysid, lockstep=self.lockstep)
         self.links = []
         try:
-            off_rates = dict(ONBOARD_RATES_HZ)
-            gcs_rates = dict(GCS_RATES_HZ)
-            off_rates[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = cfg["fcu.estimate_rate_hz"]
-            gcs_rates[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = cfg["fcu.estimate_rate_hz"]
+            off_rates, gcs_rates = link_rates(cfg)
             self.links.append(GcsPort("offboard", host, cfg["link.offboard_local_port_base"] + instance,
                                       [(host, cfg["link.offboard_port_base"] + instance)], self.sysid, 1, off_rates))
             self.links.append(GcsPort("gcs", host, cfg["link.gcs_local_port_base"] + instance,

@@ -21,9 +21,16 @@ SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCE
            | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
            | mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
 PREARM_CHECK = mav.MAV_SYS_STATUS_PREARM_CHECK
+# Health-only bit: no geofence, so never breached. GCSs that watch the geofence health bit (MAVProxy's fence
+# module) otherwise announce "fence breach" at connect; present/enabled stay 0, so nothing claims a fence.
+NO_FENCE_BREACH = mav.MAV_SYS_STATUS_GEOFENCE
 
-# AUTOPILOT_VERSION capabilities PX4 advertises (protocol-facts §3.7: 58607).
+# AUTOPILOT_VERSION capabilities PX4 advertises (protocol-facts §3.7: 58607) ...
 PX4_CAPABILITIES = 58607
+# ... minus MAVLink FTP (32): the fcu serves no files (it NAKs FTP requests, `ftp_reply`), so it must not
+# invite clients to use FTP. = MISSION_FLOAT|MISSION_INT|PARAM_FLOAT|COMMAND_INT|SET_ATTITUDE_TARGET|
+# SET_POSITION_TARGET_LOCAL_NED|1024|MAVLINK2|MISSION_FENCE|MISSION_RALLY.
+CAPABILITIES = PX4_CAPABILITIES & ~mav.MAV_PROTOCOL_CAPABILITY_FTP  # 58575
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "1.15.0 official"-compatible numbering
 
 
@@ -80,7 +87,7 @@ def home_position(m, t_us, origin, home):
 
 
 def sys_status(m, armable: bool, healthy: bool = True, load_permille: int = 0):
-    health = SENSORS if healthy else 0
+    health = (SENSORS if healthy else 0) | NO_FENCE_BREACH
     if armable:
         health |= PREARM_CHECK
     present = SENSORS | PREARM_CHECK
@@ -99,7 +106,7 @@ def position_target_local_ned(m, t_ms, ref):
 
 
 def autopilot_version(m, uid: int):
-    return m.autopilot_version_encode(PX4_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+    return m.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                       0, 0, uid, [0] * 18)
 
 
@@ -107,9 +114,72 @@ def named_value_float(m, t_ms, name: str, value: float):
     return m.named_value_float_encode(t_ms, name.encode()[:10], value)
 
 
-def statustext(m, severity: int, text: str):
-    return m.statustext_encode(severity, text.encode()[:50])
+STATUSTEXT_CHUNK = 50  # bytes of text per STATUSTEXT
+
+
+def statustext(m, severity: int, text: str, text_id: int = 0, chunk_seq: int = 0):
+    """One STATUSTEXT; text longer than 50 bytes is cut (use `statustext_chunks` for long texts)."""
+    return m.statustext_encode(severity, text.encode()[:STATUSTEXT_CHUNK], text_id, chunk_seq)
+
+
+def statustext_chunks(m, severity: int, text: str, text_id: int) -> list:
+    """A text as MAVLink 2 STATUSTEXT chunks, as PX4 sends long messages: up to 50 bytes in one message
+    with id 0; longer ones split into 50-byte chunks sharing `text_id` (1..65535) with chunk_seq 0, 1, ...
+    The last chunk is shorter than 50 bytes (NUL-terminated); an empty one is added when the text is an
+    exact multiple of 50, so receivers (MAVSDK, MAVProxy, QGC) know the text is complete."""
+    raw = text.encode()
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [m.statustext_encode(severity, raw, 0, 0)]
+    parts = [raw[i:i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+    if len(parts[-1]) == STATUSTEXT_CHUNK:
+        parts.append(b"")
+    return [m.statustext_encode(severity, part, text_id, seq) for seq, part in enumerate(parts[:256])]
 
 
 def command_ack(m, command, result, target_system, target_component, progress=0, result_param2=0):
     return m.command_ack_encode(command, result, progress, result_param2, target_system, target_component)
+
+
+# MAVLink FTP (FILE_TRANSFER_PROTOCOL, id 110) payload: seq u16, session u8, opcode u8, size u8,
+# req_opcode u8, burst_complete u8, padding u8, offset u32, data[239] (mavlink.io/en/services/ftp.html).
+FTP_ACK, FTP_NAK = 128, 129
+FTP_RESET_SESSIONS = 2
+FTP_ERR_INVALID_SESSION, FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_PROTECTED, FTP_ERR_FILE_NOT_FOUND = 4, 7, 9, 10
+_FTP_SESSION_OPS = frozenset({1, 5, 7, 15})  # TerminateSession, ReadFile, WriteFile, BurstReadFile: no session is open
+_FTP_CREATE_OPS = frozenset({6, 9, 11})  # CreateFile, CreateDirectory, OpenFileWO: the file system is read-only
+_FTP_PATH_OPS = frozenset({3, 4, 8, 10, 12, 13, 14, 16})  # list, open, remove, truncate, rename, CRC: nothing exists
+
+
+def ftp_reply(request_payload):
+    """The answer of a server with an empty, read-only file system to one FTP request, as a 251-byte payload,
+    or None (the request was itself an ACK/NAK, or too short to be a request).
+
+    ResetSessions → ACK; every other request → NAK with FileNotFound / FileProtected / InvalidSession /
+    UnknownCommand. A real PX4 answers FTP too, so clients (MAVProxy fetches parameters by FTP first,
+    without looking at the capability bits) fall back to the parameter protocol at once instead of
+    waiting for their FTP timeouts. seq = request seq + 1, session and offset echoed, req_opcode = the
+    request's opcode, as the protocol asks.
+    """
+    p = bytes(request_payload)
+    if len(p) < 12:
+        return None
+    seq = p[0] | (p[1] << 8)
+    session, opcode, offset = p[2], p[3], p[8:12]
+    if opcode in (FTP_ACK, FTP_NAK):
+        return None
+    if opcode == FTP_RESET_SESSIONS:
+        reply, data = FTP_ACK, b""
+    elif opcode in _FTP_SESSION_OPS:
+        reply, data = FTP_NAK, bytes((FTP_ERR_INVALID_SESSION,))
+    elif opcode in _FTP_CREATE_OPS:
+        reply, data = FTP_NAK, bytes((FTP_ERR_FILE_PROTECTED,))
+    elif opcode in _FTP_PATH_OPS:
+        reply, data = FTP_NAK, bytes((FTP_ERR_FILE_NOT_FOUND,))
+    else:
+        reply, data = FTP_NAK, bytes((FTP_ERR_UNKNOWN_COMMAND,))
+    hdr = bytes((((seq + 1) & 0xFF), ((seq + 1) >> 8) & 0xFF, session, reply, len(data), opcode, 0, 0)) + offset
+    return list((hdr + data).ljust(251, b"\0"))
+
+
+def file_transfer_protocol(m, target_system, target_component, payload):
+    return m.file_transfer_protocol_encode(0, target_system, target_component, payload)

@@ -32,6 +32,15 @@ GCS_RATES_HZ = {
 }
 
 
+def link_rates(cfg) -> tuple[dict, dict]:
+    """(offboard-API link, GCS link) default stream rates in Hz: PX4's defaults, with the estimate channel
+    (NAMED_VALUE_FLOAT) at fcu.estimate_rate_hz on both."""
+    nvf = mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
+    off, gcs = dict(ONBOARD_RATES_HZ), dict(GCS_RATES_HZ)
+    off[nvf] = gcs[nvf] = cfg["fcu.estimate_rate_hz"]
+    return off, gcs
+
+
 class StreamSchedule:
     """Which messages are due at vehicle time ``now`` (s). ``supported`` limits what 511 may enable."""
 
