@@ -306,6 +306,9 @@ SCHEMA: tuple[Key, ...] = (
         "sends there is signed and unsigned or badly signed frames are dropped except HEARTBEAT and RADIO_STATUS; "
         "absent = no signing (the default). The offboard-API link (14540 + N) is never signed: MAVSDK cannot sign.",
         nullable=True),
+    Key("fcu.gcs.allowed_sysids", FLOATS, (),
+        "MAVLink system ids the fcu listens to on its GCS links (e.g. [245, 255]); messages from any other system "
+        "are ignored and counted (`sysid_not_allowed`). Empty = everyone (the default, as PX4).", ge=1, le=255),
 )
 
 CHECKS: tuple[Check, ...] = (

@@ -75,6 +75,7 @@ class FcuApp:
         self.commander = Commander(self.params, sysid=self.sysid, compid=1, origin_alt_m=self.origin[2],
                                    land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]))
         self.state_timeout_s = cfg["fcu.state_timeout_s"]
+        self.allowed_sysids = frozenset(int(round(x)) for x in cfg["fcu.gcs.allowed_sysids"])
         self.spin_s = cfg["fcu.spin_s"]
         self.plant = PlantPort(host, cfg["link.plant_port_base"] + instance, self.sysid, lockstep=self.lockstep)
         self.links = []
@@ -420,6 +421,9 @@ class FcuApp:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if src == (self.sysid, 1):
             return  # PX4 ignores its own messages
+        if self.allowed_sysids and src[0] not in self.allowed_sysids:
+            link.codec.rejects["sysid_not_allowed"] += 1  # counted; the next rate-limited log line names it
+            return
         t = self.vehicle_t
         if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
             pass  # GCS liveness (for a GCS-loss failsafe) is tracked by the commander in a later step
