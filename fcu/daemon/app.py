@@ -29,7 +29,8 @@ STREAM_SLOTS_PER_S = 100  # stream service period 10 ms of vehicle time
 STREAM_SLACK_S = 0.0049  # a message due within half a slot goes out in this slot
 ESTIMATE_NAMES = ("m_hat", "Jxx_hat", "Jyy_hat", "Jzz_hat", "Jxy_hat", "Jxz_hat", "Jyz_hat")
 SEV_INFO, SEV_WARNING, SEV_CRITICAL = mav.MAV_SEVERITY_INFO, mav.MAV_SEVERITY_WARNING, mav.MAV_SEVERITY_CRITICAL
-# Commands the daemon answers itself (streams, messages); the rest go to the commander.
+# Commands the daemon answers itself (streams, messages); the rest go to the commander, which is told
+# this same set so the two never disagree about who answers.
 STREAM_COMMANDS = {mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE,
                    mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_GET_HOME_POSITION,
                    mav.MAV_CMD_GET_MESSAGE_INTERVAL}
@@ -73,7 +74,8 @@ class FcuApp:
         # Site knowledge from the scenario: with no ground (the seed's free space) the land detector must
         # not wait for a liftoff before it lets the adaptive law run.
         self.commander = Commander(self.params, sysid=self.sysid, compid=1, origin_alt_m=self.origin[2],
-                                   land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]))
+                                   land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]),
+                                   daemon_commands=STREAM_COMMANDS)
         self.state_timeout_s = cfg["fcu.state_timeout_s"]
         self.allowed_sysids = frozenset(int(round(x)) for x in cfg["fcu.gcs.allowed_sysids"])
         self.spin_s = cfg["fcu.spin_s"]
@@ -107,6 +109,7 @@ class FcuApp:
         self._rejects_seen = {}
         self._rejects_logged_at = 0.0
         self._last_nav = None
+        self._custom_mode = 0
         self._last_offboard_lost = False
         self._text_id = 0
         self.running = True
@@ -296,6 +299,7 @@ class FcuApp:
                          + (f"{sp_t:.3f} s" if sp_t is not None else "never"))
         if tick.nav_state != self._last_nav:
             self._last_nav = tick.nav_state
+            self._custom_mode = cmdr.heartbeat()[1]  # depends on the nav state only: not recomputed per tick
             self.log(f"mode {tick.nav_state.name} at t={t:.3f} s")
             self._send_heartbeats()
         for sev, text in tick.statustexts:
@@ -305,7 +309,7 @@ class FcuApp:
         self.stats.tick(wall0, wall1, budget_s)
         if self.telemetry is not None:
             self.telemetry.publish_tick(t, st, ref, out, tick, self.ctrl, self.stats, dt,
-                                        custom_mode=self.commander.heartbeat()[1])
+                                        custom_mode=self._custom_mode)
 
     # ---- GCS side ------------------------------------------------------------------------------------
     def _send_heartbeats(self):
