@@ -49,12 +49,12 @@ def _port_free(kind, port, host="127.0.0.1") -> bool:
 
 
 def find_free_instance(cfg, start: int = 0) -> int:
-    """Lowest instance N >= start whose every port is free (N <= 254: the system id is 1 + N)."""
-    for n in range(start, 255):
+    """Lowest instance N >= start whose every port is free (N <= 249: the system id 1 + N is a MAV_SYS_ID)."""
+    for n in range(start, 250):
         if all(_port_free(socket.SOCK_DGRAM, cfg[k] + n) for k in UDP_BASES) and \
                 _port_free(socket.SOCK_STREAM, cfg["link.zenoh_port_base"] + n):
             return n
-    raise RuntimeError("no free instance number (all ports 0..254 taken)")
+    raise RuntimeError("no free instance number (all ports 0..249 taken)")
 
 
 class Children:

@@ -31,7 +31,7 @@ def _free(kind, port) -> bool:
         s.close()
 
 
-def free_instance(lo: int = 20, hi: int = 250) -> int:
+def free_instance(lo: int = 20, hi: int = 249) -> int:  # sysid 1+N <= 250 (MAV_SYS_ID)
     rng = random.Random(os.getpid() ^ int(time.time() * 1e6))
     for _ in range(200):
         n = rng.randint(lo, hi)

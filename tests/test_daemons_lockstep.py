@@ -143,3 +143,15 @@ def test_bad_config_and_port_in_use_fail_at_start():
     finally:
         s.close()
     assert busy.returncode == 2 and str(14580 + n) in busy.stderr
+
+
+def test_instance_range_matches_the_sysid_parameter():
+    """sysid = 1 + N is also PX4's MAV_SYS_ID (1..250): the highest instance builds its parameter table, the next
+    one is refused at start with a clear message instead of crashing later."""
+    from fcu.commander import build_param_store
+    from geoadapt.config import load_config
+    build_param_store(load_config(SEED), sysid=1 + 249)
+    for prog in ("fcu", "plant"):
+        r = subprocess.run([sys.executable, "-m", f"{prog}.daemon.main", "--config", SEED, "--instance", "250",
+                            "--no-telemetry"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert r.returncode == 2 and "249" in (r.stderr + r.stdout), (prog, r.stderr)

@@ -30,8 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if not 0 <= args.instance <= 254:  # sysid 1 + N must fit MAVLink's 1..255
-        print("fcu: --instance must be in 0..254 (the system id is 1 + N)", file=sys.stderr)
+    if not 0 <= args.instance <= 249:  # sysid 1 + N within PX4's MAV_SYS_ID range 1..250
+        print("fcu: --instance must be in 0..249 (the system id 1 + N must be a PX4 MAV_SYS_ID, 1..250)",
+              file=sys.stderr)
         return 2
     try:
         cfg = load_config(args.config, args.overrides, variant=args.variant)

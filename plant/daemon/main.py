@@ -32,7 +32,7 @@ PX4 HEARTBEAT, then serves ODOMETRY / takes HIL_ACTUATOR_CONTROLS (see plant/dae
 protocol). Every key: docs/configuration.md.
 """
 
-MAX_INSTANCE = 254  # sysid 1 + N must fit MAVLink's 1..255
+MAX_INSTANCE = 249  # sysid 1 + N: the vehicle's id, which PX4 (and the fcu's MAV_SYS_ID) keeps in 1..250
 
 
 def _version() -> str:
@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _serve(args: argparse.Namespace, stop: dict) -> int:
     if not 0 <= args.instance <= MAX_INSTANCE:
-        return _fail(f"--instance: must be 0..{MAX_INSTANCE} (sysid 1+N must fit MAVLink's 1..255), got {args.instance}")
+        return _fail(f"--instance: must be 0..{MAX_INSTANCE} (sysid 1+N must be a PX4 system id, 1..250), got {args.instance}")
 
     # ---- everything that can be wrong with the configuration fails here, before anything is bound
     try:
