@@ -103,54 +103,119 @@ def iter_messages(path: str | Path) -> Iterator[tuple[str, str | None, int, int,
             yield channel.topic, (schema.name if schema else None), message.log_time, message.publish_time, message.data
 
 
-def load_topics(path: str | Path, instance: int | None = None) -> dict[str, dict[str, np.ndarray]]:
+def load_topics(path: str | Path, instance: int | None = None, topics=None) -> dict[str, dict[str, np.ndarray]]:
     """Decode a recording into ``{topic: {field: array}}`` for one instance (default: the lowest present).
 
-    ``topic`` is relative (``fcu/state``); scalar fields give shape (n,), arrays (n, k); extra columns
-    ``_log_time`` (ns) and ``_t`` (the message timestamp in seconds, vehicle time). Samples that fail to
-    decode are skipped and counted in the ``"_errors"`` entry (``{"count": array([n])}``).
+    ``topic`` is relative (``fcu/state``); scalar fields give shape (n,), arrays (n, k), all float64; extra
+    columns ``_log_time`` (ns) and ``_t`` (the message timestamp in seconds, vehicle time). Samples that fail to
+    decode are skipped and counted in the ``"_errors"`` entry (``{"count": array([n])}``). ``topics``: only these
+    relative topics (default all). Rows are in log-time order per topic.
+
+    Reads with `mcap_scan` (one pass, vectorised CDR decoding); a file that scanner does not understand is read
+    with the `mcap` library instead, with the same result.
     """
-    if instance is None:
-        present = sorted({p[0] for p in (split_key(k) for k in summary(path)) if p is not None})
-        if not present:
-            return {"_errors": {"count": np.array([0])}}
-        instance = present[0]
-    rows: dict[str, list[tuple]] = defaultdict(list)
-    log_times: dict[str, list[int]] = defaultdict(list)
-    types: dict[str, MsgType] = {}
-    errors = 0
-    for key, schema_name, log_time, _pub, data in iter_messages(path):
+    from .mcap_scan import McapScanError, scan_mcap
+
+    try:
+        scan = scan_mcap(path)
+        streams = [(ch.topic, scan.schema_name(ch), ch.log_times, ch.data) for ch in scan.channels.values()]
+    except McapScanError:
+        streams = _streams_with_library(path)
+    by_instance: dict[int, list] = defaultdict(list)
+    for key, schema_name, log_times, datas in streams:
         parts = split_key(key)
-        if parts is None or parts[0] != instance:
+        if parts is not None:
+            by_instance[parts[0]].append((parts[1], schema_name, log_times, datas))
+    if instance is None:
+        if not by_instance:
+            return {"_errors": {"count": np.array([0])}}
+        instance = min(by_instance)
+    wanted = None if topics is None else set(topics)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    errors = 0
+    for topic, schema_name, log_times, datas in by_instance.get(instance, []):
+        if wanted is not None and topic not in wanted:
             continue
-        topic = parts[1]
         mt = TYPES_BY_SCHEMA.get(schema_name or "") or TOPIC_TYPES.get(topic)
         if mt is None:
             continue
-        try:
-            values = mt.unpack(data)
-        except TelemetryDecodeError:
-            errors += 1
-            continue
-        types[topic] = mt
-        rows[topic].append(values)
-        log_times[topic].append(log_time)
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for topic, vals in rows.items():
-        mt = types[topic]
-        flat = np.array(vals, dtype=float)
-        cols: dict[str, np.ndarray] = {}
-        i = 0
-        for f in mt.fields:
-            n = f.n_values
-            cols[f.name] = flat[:, i] if f.count is None else flat[:, i:i + n]
-            i += n
-        if "timestamp" in cols:
-            cols["_t"] = cols["timestamp"] * 1e-6  # vehicle µs -> s (float64 is exact for µs up to 2^53)
-        cols["_log_time"] = np.array(log_times[topic], dtype=np.int64)
-        out[topic] = cols
+        cols, bad = _decode_column(mt, log_times, datas)
+        errors += bad
+        if cols is not None:
+            out[topic] = cols
     out["_errors"] = {"count": np.array([errors])}
     return out
+
+
+def _streams_with_library(path):
+    chans: dict[str, tuple] = {}
+    for key, schema_name, log_time, _pub, data in iter_messages(path):
+        entry = chans.get(key)
+        if entry is None:
+            entry = chans[key] = (key, schema_name, [], [])
+        entry[2].append(log_time)
+        entry[3].append(data)
+    return list(chans.values())
+
+
+def _numpy_dtype(mt: MsgType) -> np.dtype:
+    """The CDR layout of ``mt`` as a numpy structured dtype (header included), for exact-length messages."""
+    from geoadapt.telemetry.cdr import PRIMITIVES
+
+    codes = {"?": "?", "B": "u1", "b": "i1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8",
+             "Q": "<u8", "f": "<f4", "d": "<f8"}
+    names, formats, offsets = ["_hdr"], [("u1", (2,))], [0]
+    for f in mt.fields:
+        base = codes[PRIMITIVES[f.type][0]]
+        names.append(f.name)
+        formats.append(base if f.count is None else (base, (f.count,)))
+        offsets.append(4 + mt.layout.offsets[f.name])
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": mt.size})
+
+
+def _decode_column(mt: MsgType, log_times: list, datas: list):
+    """Columns of one topic, and how many samples failed to decode (the checks of ``MsgType.decode``)."""
+    n = len(datas)
+    if n == 0:
+        return None, 0
+    lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+    exact = lengths == mt.size
+    t_log = np.asarray(log_times, dtype=np.int64)
+    rows_idx = np.flatnonzero(exact)
+    arr = np.frombuffer(b"".join(datas[i] for i in rows_idx) if not exact.all() else b"".join(datas),
+                        dtype=_numpy_dtype(mt))
+    ok = (arr["_hdr"][:, 0] == 0) & (arr["_hdr"][:, 1] == 1)
+    if mt.versioned:
+        ok &= arr["version"] == mt.version
+    cols_parts = {f.name: arr[f.name][ok].astype(float) for f in mt.fields}
+    t_parts = t_log[rows_idx][ok]
+    bad = int((~ok).sum())
+    odd = np.flatnonzero(~exact)  # other lengths: the per-message decoder (trailing padding allowed)
+    if odd.size:
+        vals, t_odd = [], []
+        for i in odd:
+            try:
+                vals.append(mt.unpack(datas[i]))
+                t_odd.append(t_log[i])
+            except TelemetryDecodeError:
+                bad += 1
+        if vals:
+            flat = np.array(vals, dtype=float)
+            j = 0
+            for f in mt.fields:
+                k = f.n_values
+                extra = flat[:, j] if f.count is None else flat[:, j:j + k]
+                cols_parts[f.name] = np.concatenate([cols_parts[f.name], extra])
+                j += k
+            t_parts = np.concatenate([t_parts, np.asarray(t_odd, dtype=np.int64)])
+    if t_parts.size == 0:
+        return None, bad
+    order = np.argsort(t_parts, kind="stable") if (odd.size or np.any(np.diff(t_parts) < 0)) else None
+    cols = {name: (c if order is None else c[order]) for name, c in cols_parts.items()}
+    if "timestamp" in cols:
+        cols["_t"] = cols["timestamp"] * 1e-6  # vehicle µs -> s (float64 is exact for µs up to 2^53)
+    cols["_log_time"] = t_parts if order is None else t_parts[order]
+    return cols, bad
 
 
 def summary(path: str | Path) -> dict[str, Any]:
