@@ -50,13 +50,15 @@ def record_to_mcap(
     until_quiet: float | None = None,
     connect_timeout: float | None = None,
     compression: str = "zstd",
+    on_ready=None,
 ) -> RecordStats:
     """Record ``key_expr`` (default ``geoadapt/<instance>/**``) to ``path`` until ``stop_event`` is set,
     ``duration`` s have passed, or (after the first sample) no sample arrived for ``until_quiet`` s.
 
     Given a Session it is used and left open; given a Config (or config dict) a session is opened (retrying
     until the router is up, ``connect_timeout`` s at most, None = until stopped) and always closed.
-    The MCAP file is always finished, also on errors. Returns counts per key.
+    The MCAP file is always finished, also on errors. Returns counts per key. ``on_ready()`` is called once
+    the subscriber is declared (from then on nothing published is missed).
     """
     key_expr = key_expr or all_keys(instance)
     stats = RecordStats(path=str(path))
@@ -75,6 +77,8 @@ def record_to_mcap(
     try:
         writer = TelemetryMcapWriter(path, compression=compression)
         sub = TelemetrySubscriber(session, key_expr)
+        if on_ready is not None:
+            on_ready()
         t_start = time.monotonic()
         last_rx: float | None = None
         while True:
@@ -151,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"gcs record: {cfg['connect']['endpoints'][0]} -> {out}", file=sys.stderr)
         stats = record_to_mcap(cfg, out, stop, args.key, instance=args.instance, duration=args.duration,
                                until_quiet=args.until_quiet, connect_timeout=args.connect_timeout,
-                               compression=args.compression)
+                               compression=args.compression,
+                               on_ready=lambda: print("gcs record: subscribed", file=sys.stderr, flush=True))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

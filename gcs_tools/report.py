@@ -18,11 +18,15 @@ COLUMNS = (
 )
 
 
-def write_report(result: dict, logs: dict, out_dir: str) -> dict:
+def write_report(result: dict, logs: dict, out_dir: str, figures: dict | None = None) -> dict:
+    """Comparison figures and report.md; ``figures`` maps variant -> its `gcs plot` figures (paths relative to
+    out_dir) where they were drawn already (by `gcs run`'s workers), the others are drawn here."""
     from .plot import plot_mcap
 
-    figures = {}
+    figures = dict(figures or {})
     for name, run in result["runs"].items():
+        if name in figures:
+            continue
         figures[name] = [os.path.relpath(str(p), out_dir) for p in plot_mcap(run["recording"], os.path.join(out_dir, name),
                                                                             log=lambda *_: None)]
     figures["compare"] = [os.path.relpath(p, out_dir) for p in compare_variants(logs, out_dir, result["scenario"])]

@@ -1,6 +1,8 @@
 """`gcs run SCENARIO --out DIR`: the main job in one command.
 
-For every variant: start `plant` and `fcu` as child processes on a free instance number, wait until the
+For every variant, in its own worker process (variants fly concurrently, one per core by default; lockstep keeps
+each run deterministic, so concurrency changes the wall time only): start `plant` and `fcu` as child processes on
+a free instance number (one per variant), wait until the
 fcu's heartbeat arrives and its vehicle clock runs (the plant is locked to it), record the instance's Zenoh
 telemetry to DIR/<variant>.mcap, fly the scenario's trajectory through the PX4 offboard client (arm in
 OFFBOARD, stream, Hold at the end), stop everything, then compute the same per-run figures as
@@ -16,7 +18,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -27,7 +28,7 @@ from geoadapt.config import ConfigError, load_scenario
 from .flight import fly_trajectory
 from .metrics import FlightLog, summarize
 from .offboard_client import CommandError, OffboardClient, offboard_url
-from .progress import Progress
+from .progress import MultiProgress, Progress
 
 UDP_BASES = ("link.plant_port_base", "link.offboard_port_base", "link.gcs_port_base",
              "link.offboard_local_port_base", "link.gcs_local_port_base")
@@ -39,6 +40,8 @@ class ChildDied(RuntimeError):
 
 def _port_free(kind, port, host="127.0.0.1") -> bool:
     s = socket.socket(socket.AF_INET, kind)
+    if kind == socket.SOCK_STREAM:  # a listener is "taken"; connections of a run that ended (TIME_WAIT) are not
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         s.bind((host, port))
         return True
@@ -139,25 +142,61 @@ def flight_log_from_recording(path, instance, t0, duration) -> FlightLog:
                      extra={"period_s": timing.get("period_s"), "dropped": timing.get("telemetry_dropped")})
 
 
-def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False) -> dict:
-    from .record import record_to_mcap
-    from geoadapt.telemetry.session import tool_config
+def start_recorder(mcap_path, instance, port_base, log_path, timeout=30.0, check=None) -> subprocess.Popen:
+    """`gcs record` as its own process (its own GIL: the offboard client in this process must never wait
+    behind the recorder's ~20 000 samples/s), started and subscribed before this returns."""
+    fh = open(log_path, "w")  # noqa: SIM115 - handed to the child
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance", str(instance),
+                                 "--port-base", str(port_base), "--connect-timeout", str(timeout)],
+                                stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                start_new_session=True)
+    finally:
+        fh.close()
+    end = time.monotonic() + timeout
+    while True:
+        with open(log_path) as f:
+            if "gcs record: subscribed" in f.read():
+                return proc
+        if proc.poll() is not None or time.monotonic() > end:
+            stop_recorder(proc)
+            with open(log_path) as f:
+                raise ChildDied(f"recorder exited with code {proc.returncode}:\n{f.read()[-2000:]}")
+        if check is not None:
+            try:
+                check()
+            except BaseException:
+                stop_recorder(proc)
+                raise
+        time.sleep(0.05)
+
+
+def stop_recorder(proc, timeout=20.0) -> int:
+    """SIGINT: the recorder drains what arrived, finishes the MCAP file and closes its session."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, progress=None) -> dict:
+    """Fly one variant on `instance`; returns (summary fields, FlightLog). ``progress(t)``: called with the
+    trajectory time while flying (default: a Progress display unless quiet)."""
+    from .mcap_io import summary as mcap_summary
 
     mcap_path = os.path.join(out_dir, f"{name}.mcap")
     duration = cfg["scenario.duration_s"]
     kids = Children(scenario.path, name, instance, overrides, os.path.join(out_dir, "logs"))
-    stop_rec = threading.Event()
-    rec_result = {}
-
-    def record():
-        rec_result["stats"] = record_to_mcap(tool_config(instance, cfg["link.zenoh_port_base"]), mcap_path, stop_rec,
-                                             instance=instance, connect_timeout=30)
-
-    rec = threading.Thread(target=record, name="recorder", daemon=True)
+    rec = None
     client = None
     wall0 = time.monotonic()
     try:
-        rec.start()
+        rec = start_recorder(mcap_path, instance, cfg["link.zenoh_port_base"],
+                             os.path.join(out_dir, "logs", f"{name}-record.log"), check=kids.check)
         client = OffboardClient(offboard_url(instance))
         end = time.monotonic() + 30
         while client.target_system is None or client.vehicle_ms == 0:  # fcu up and the plant feeding it
@@ -165,15 +204,17 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False) 
             if time.monotonic() > end:
                 raise TimeoutError("the vehicle did not come up within 30 s")
             client.pump(0.05)
-        prog = None if quiet else Progress(f"{scenario.name}/{name}", duration)
+        prog = None if quiet or progress is not None else Progress(f"{scenario.name}/{name}", duration)
 
-        def progress(t):
+        def on_progress(t):
             kids.check()
             if prog is not None:
                 prog.update(t)
+            if progress is not None:
+                progress(t)
 
         try:
-            flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=progress)
+            flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=on_progress)
         except (TimeoutError, CommandError):
             kids.check()  # a child that died explains a stopped clock or a lost command better
             raise
@@ -183,10 +224,11 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False) 
     finally:
         if client is not None:
             client.close()
-        stop_rec.set()
-        rec.join(10)
+        rec_code = stop_recorder(rec) if rec is not None else 0
         codes = kids.stop()
     wall = time.monotonic() - wall0
+    if rec_code != 0:
+        raise ChildDied(f"recorder exited with code {rec_code}")
     if any(c != 0 for c in codes.values()):
         bad = [k for k, c in codes.items() if c != 0]
         raise ChildDied(f"{bad[0]} exited with code {codes[bad[0]]} at shutdown:\n{kids.tail(bad[0])}")
@@ -200,7 +242,7 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False) 
         "dropped_telemetry": int(dropped[-1]) if dropped is not None and len(dropped) else 0,
         "real_time_factor": float(pstats.get("mean_real_time_factor", float("nan"))),
         "adaptation_enabled": cfg["fcu.adaptation.enabled"], "recording": mcap_path,
-        "recorded_samples": sum(rec_result.get("stats").counts.values()) if rec_result.get("stats") else 0,
+        "recorded_samples": sum(ch["messages"] for ch in mcap_summary(mcap_path).values()),
         "client_rms_position_error_last10s_m": flight["rms_position_error_last10s_m"],
     })
     return run, log
@@ -218,25 +260,138 @@ def check_instance_ports(cfg, n) -> None:
         raise PortTaken(f"instance {n}: TCP port 127.0.0.1:{cfg['link.zenoh_port_base'] + n} (zenoh) is already in use")
 
 
-def run_scenario_daemons(path, out_dir, overrides=(), speed=None, quiet=False, instance=None) -> dict:
+def spin_overrides(jobs: int, cpus: int | None = None) -> list:
+    """Busy-polling a socket (fcu.spin_s, plant.spin_s) only pays when a core is free for it. Each variant keeps
+    three processes busy (plant, fcu, and this process's recorder and client); when they outnumber the cores
+    the spinning daemon takes CPU from the one doing the work: measured on 2 cores, one variant ran 3.1x real
+    time spinning and 4.3-5.2x without (docs/benchmarks.md). User --set values come later and win."""
+    cpus = cpus or os.cpu_count() or 1
+    return ["fcu.spin_s=0", "plant.spin_s=0"] if 3 * jobs > cpus else []
+
+
+def _raise_exit(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _variant_worker(queue, path, name, overrides, out_dir, instance) -> None:
+    """One variant in its own process (so variants fly concurrently without sharing a GIL): fly, summarise,
+    draw its figures; report progress and the result through `queue`."""
+    signal.signal(signal.SIGTERM, _raise_exit)  # terminate() → the finally blocks stop the daemons
+    try:
+        from .plot import plot_mcap
+
+        scenario = load_scenario(path, overrides)
+        cfg = scenario.variants[name]
+        last = [0.0]
+
+        def progress(t):
+            now = time.monotonic()
+            if now - last[0] >= 0.2:
+                last[0] = now
+                queue.put(("progress", name, t))
+
+        run, log = run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=True, progress=progress)
+        figures = [os.path.relpath(str(p), out_dir)
+                   for p in plot_mcap(run["recording"], os.path.join(out_dir, name), log=lambda *_: None)]
+        queue.put(("result", name, run, log, figures))
+    except KeyboardInterrupt:
+        queue.put(("error", name, "KeyboardInterrupt", "interrupted"))
+    except BaseException as e:  # noqa: BLE001 - reported to the parent, which exits with the right code
+        queue.put(("error", name, type(e).__name__, str(e)))
+
+
+class FlightFailed(RuntimeError):
+    """A command was refused or timed out in a worker (its CommandError, as text)."""
+
+
+ERRORS = {"ChildDied": ChildDied, "PortTaken": PortTaken, "CommandError": FlightFailed, "TimeoutError": TimeoutError,
+          "KeyboardInterrupt": KeyboardInterrupt}
+
+
+def _instances(scenario, instance) -> dict:
+    """An instance number per variant: `instance`, `instance`+1, ... (each must be free), or the free ones."""
+    out, nxt = {}, 0
+    for k, (name, cfg) in enumerate(scenario.variants.items()):
+        if instance is None:
+            nxt = find_free_instance(cfg, nxt)
+            out[name] = nxt
+            nxt += 1
+        else:
+            check_instance_ports(cfg, instance + k)
+            out[name] = instance + k
+    return out
+
+
+def run_scenario_daemons(path, out_dir, overrides=(), speed=None, quiet=False, instance=None, jobs=None) -> dict:
+    """Every variant of the scenario at once (up to `jobs` at a time, default one per core), each on its own
+    instance and in its own worker process; then the comparison figures, summary.json and report.md."""
+    import multiprocessing as mp
+
     overrides = list(overrides)
     if speed is not None:
         overrides.append(f"plant.speed_factor={speed}")
     scenario = load_scenario(path, overrides)
+    names = list(scenario.variants)
+    jobs = max(1, min(len(names), jobs or os.cpu_count() or 1))
+    overrides = spin_overrides(jobs) + overrides
     os.makedirs(out_dir, exist_ok=True)
+    instances = _instances(scenario, instance)
     result = {"scenario": scenario.name, "runs": {}}
-    logs = {}
-    for name, cfg in scenario.variants.items():
-        if instance is None:
-            n = find_free_instance(cfg)
-        else:
-            check_instance_ports(cfg, instance)
-            n = instance
-        run, log = run_variant(scenario, name, cfg, out_dir, overrides, n, quiet)
-        result["runs"][name] = run
-        logs[name] = log
+    logs, figures = {}, {}
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    prog = None if quiet else MultiProgress(scenario.name, {n: scenario.variants[n]["scenario.duration_s"]
+                                                            for n in names})
+    pending, running, started = list(names), {}, {}
+    failure = None
+    try:
+        while pending or running:
+            while pending and len(running) < jobs and failure is None:
+                name = pending.pop(0)
+                p = ctx.Process(target=_variant_worker, name=f"gcs-run-{name}",
+                                args=(queue, scenario.path, name, overrides, out_dir, instances[name]))
+                p.start()
+                running[name], started[name] = p, time.monotonic()
+            if failure is not None and not running:
+                break
+            try:
+                msg = queue.get(timeout=0.5)
+            except Exception:  # queue.Empty: check for a worker that died without a word
+                for name, p in list(running.items()):
+                    if not p.is_alive() and p.exitcode not in (0, None):
+                        failure = failure or ChildDied(f"worker for {name} exited with code {p.exitcode}")
+                        running.pop(name)
+                continue
+            kind, name = msg[0], msg[1]
+            if kind == "progress":
+                if prog is not None:
+                    prog.update(name, msg[2])
+                continue
+            running.pop(name).join(10)
+            if kind == "result":
+                result["runs"][name], logs[name], figures[name] = msg[2], msg[3], msg[4]
+                if prog is not None:
+                    prog.done(name, time.monotonic() - started[name])
+            else:
+                failure = failure or ERRORS.get(msg[2], RuntimeError)(msg[3])
+                for p in running.values():  # one failed: stop the others (their finally blocks stop the daemons)
+                    p.terminate()
+                pending.clear()
+    except KeyboardInterrupt:
+        for p in running.values():
+            if p.is_alive():
+                os.kill(p.pid, signal.SIGINT)
+        for p in running.values():
+            p.join(15)
+            if p.is_alive():
+                p.terminate()
+                p.join(10)
+        raise
+    if failure is not None:
+        raise failure
+    result["runs"] = {n: result["runs"][n] for n in names}  # scenario order
     from .report import write_report
-    result["figures"] = write_report(result, logs, out_dir)
+    result["figures"] = write_report(result, {n: logs[n] for n in names}, out_dir, figures)
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(result, fh, indent=2)
     return result
@@ -257,14 +412,21 @@ def register(sub) -> None:
     p.add_argument("--speed", type=float, default=None,
                    help="plant speed factor (1 = real time, 0 = as fast as possible); default: the scenario's")
     p.add_argument("--instance", type=int, default=None,
-                   help="use this instance number (fail if its ports are taken); default: the first free one")
+                   help="instance number of the first variant, N+1 for the next, ... (fail if a port is taken); "
+                        "default: the first free ones")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="variants flown at the same time, each in its own process (default: one per CPU core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.jobs is not None and args.jobs < 1:
+        print("gcs run: --jobs must be >= 1", file=sys.stderr)
+        return 2
     try:
-        result = run_scenario_daemons(args.scenario, args.out, args.overrides, args.speed, args.quiet, args.instance)
+        result = run_scenario_daemons(args.scenario, args.out, args.overrides, args.speed, args.quiet, args.instance,
+                                      args.jobs)
     except ConfigError as e:
         print(f"gcs run: config error: {e}", file=sys.stderr)
         return 2
@@ -280,7 +442,7 @@ def run(args) -> int:
     except KeyboardInterrupt:
         print("gcs run: interrupted, daemons stopped", file=sys.stderr)
         return 130
-    except (CommandError, TimeoutError) as e:
+    except (CommandError, FlightFailed, TimeoutError) as e:
         print(f"gcs run: flight failed: {e}", file=sys.stderr)
         return 1
     for name, r in result["runs"].items():
