@@ -120,7 +120,7 @@ def cmd_status(args) -> int:
 
 
 def fly_trajectory(client: OffboardClient, ref, duration_s: float, rate_hz: float = 50.0, progress=None,
-                   prestream_s: float = 1.0, after: str = "hold") -> dict:
+                   prestream_s: float = 1.0, after: str = "hold", on_idle=None) -> dict:
     """Arm in OFFBOARD and fly ``ref`` (a `Reference`, trajectory time 0 = the moment OFFBOARD is armed).
 
     Streams position, velocity, acceleration, yaw and yaw rate (SET_POSITION_TARGET_LOCAL_NED, type_mask 0)
@@ -138,7 +138,7 @@ def fly_trajectory(client: OffboardClient, ref, duration_s: float, rate_hz: floa
     t0 = c.set_stream_origin()
     c.samples.clear()
     c.recording = True
-    c.fly_for(duration_s, on_progress=(lambda t: progress(t - t0)) if progress else None)
+    c.fly_for(duration_s, on_progress=(lambda t: progress(t - t0)) if progress else None, on_idle=on_idle)
     c.recording = False
     if after == "hold":
         c.set_mode("AUTO.LOITER")

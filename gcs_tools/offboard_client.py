@@ -293,18 +293,27 @@ class OffboardClient:
             self.send_setpoint(**fn(0.0 if t0 is None else max(0.0, now - t0)))
             s[3] = nxt + period if now - nxt < period else now + period
 
-    def fly_for(self, duration_s: float, on_progress=None, stall_timeout_s: float = 10.0) -> None:
-        """Pump (streaming, if a stream runs) until the vehicle clock advanced by duration_s."""
+    def fly_for(self, duration_s: float, on_progress=None, stall_timeout_s: float = 10.0, on_idle=None) -> None:
+        """Pump (streaming, if a stream runs) until the vehicle clock advanced by duration_s. ``on_idle()`` is
+        called every 0.25 s (wall) while the clock stands still, e.g. to notice a dead daemon before the
+        stall timeout; it may raise."""
         end = self.vehicle_time_s + duration_s
         last, last_wall = self.vehicle_ms, time.monotonic()
+        idle_at = last_wall + 0.25
         while self.vehicle_time_s < end:
             self.pump(0.0)
             if self.vehicle_ms != last:
                 last, last_wall = self.vehicle_ms, time.monotonic()
+                idle_at = last_wall + 0.25
                 if on_progress is not None:
                     on_progress(self.vehicle_time_s)
-            elif time.monotonic() - last_wall > stall_timeout_s:
+                continue
+            now = time.monotonic()
+            if now - last_wall > stall_timeout_s:
                 raise TimeoutError(f"vehicle clock stopped at {self.vehicle_time_s:.3f} s")
+            if on_idle is not None and now >= idle_at:
+                idle_at = now + 0.25
+                on_idle()
 
     def close(self) -> None:
         self.conn.close()

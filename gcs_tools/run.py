@@ -142,13 +142,17 @@ def flight_log_from_recording(path, instance, t0, duration) -> FlightLog:
                      extra={"period_s": timing.get("period_s"), "dropped": timing.get("telemetry_dropped")})
 
 
+RECORDER_QUIET_S = 15.0  # a recorder whose daemons are gone stops by itself, even if nobody is left to stop it
+
+
 def start_recorder(mcap_path, instance, port_base, log_path, timeout=30.0, check=None) -> subprocess.Popen:
     """`gcs record` as its own process (its own GIL: the offboard client in this process must never wait
     behind the recorder's ~20 000 samples/s), started and subscribed before this returns."""
     fh = open(log_path, "w")  # noqa: SIM115 - handed to the child
     try:
         proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance", str(instance),
-                                 "--port-base", str(port_base), "--connect-timeout", str(timeout)],
+                                 "--port-base", str(port_base), "--connect-timeout", str(timeout),
+                                 "--until-quiet", str(RECORDER_QUIET_S)],
                                 stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                 start_new_session=True)
     finally:
@@ -193,6 +197,7 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
     kids = Children(scenario.path, name, instance, overrides, os.path.join(out_dir, "logs"))
     rec = None
     client = None
+    ok = False
     wall0 = time.monotonic()
     try:
         rec = start_recorder(mcap_path, instance, cfg["link.zenoh_port_base"],
@@ -214,17 +219,20 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
                 progress(t)
 
         try:
-            flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=on_progress)
+            flight = fly_trajectory(client, reference_from_config(cfg), duration, progress=on_progress,
+                                    on_idle=kids.check)
         except (TimeoutError, CommandError):
             kids.check()  # a child that died explains a stopped clock or a lost command better
             raise
         client.pump(0.3)  # let the last telemetry arrive
         if prog is not None:
             prog.done()
+        ok = True
     finally:
         if client is not None:
             client.close()
-        rec_code = stop_recorder(rec) if rec is not None else 0
+        # after a failure the recording is lost anyway: do not wait long for a recorder that never connected
+        rec_code = stop_recorder(rec, timeout=20.0 if ok else 3.0) if rec is not None else 0
         codes = kids.stop()
     wall = time.monotonic() - wall0
     if rec_code != 0:

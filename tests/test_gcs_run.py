@@ -24,8 +24,17 @@ def gcs(*args, timeout=300):
 
 
 def no_daemons_left(out_dir):
-    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    return not any(("fcu.daemon.main" in ln or "plant.daemon.main" in ln) and out_dir in ln for ln in ps.splitlines())
+    """No daemon of the instances this run logged is alive, and no recorder writing into out_dir."""
+    import glob
+    import re
+
+    instances = set()
+    for path in glob.glob(os.path.join(out_dir, "logs", "*.log")):
+        with open(path) as fh:
+            instances.update(int(n) for n in re.findall(r"(?:fcu|plant)\[(\d+)\]", fh.read()))
+    ps = subprocess.run(["ps", "-ww", "-eo", "args"], capture_output=True, text=True).stdout
+    return not _daemon_pids(instances) and not any("gcs_tools.cli record" in ln and out_dir in ln
+                                                   for ln in ps.splitlines())
 
 
 @pytest.fixture(scope="module")
@@ -85,4 +94,48 @@ def test_child_that_exits_at_start_is_named(tmp_path):
     r = gcs("run", SEED, "--out", str(tmp_path), "--set", 'plant.fcu_address="not-an-address"', "--quiet")
     assert r.returncode == 3, r.stderr
     assert "plant exited with code 2" in r.stderr and "plant.fcu_address" in r.stderr
+    assert no_daemons_left(str(tmp_path))
+
+
+def _daemon_pids(instances):
+    """pid -> args of every fcu/plant daemon on one of `instances`."""
+    out = {}
+    for ln in subprocess.run(["ps", "-ww", "-eo", "pid,args"], capture_output=True, text=True).stdout.splitlines()[1:]:
+        pid, _, args = ln.strip().partition(" ")
+        parts = args.split()
+        if ("fcu.daemon.main" in args or "plant.daemon.main" in args) and "--instance" in parts:
+            if int(parts[parts.index("--instance") + 1]) in instances:
+                out[int(pid)] = args
+    return out
+
+
+def test_daemon_killed_mid_flight_is_named_and_everything_stops(tmp_path):
+    """SIGKILL one variant's fcu while it flies: gcs run names it (exit 3) and leaves no daemon or recorder."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "run", SEED, "--out", str(tmp_path), "--quiet",
+                             "--set", "scenario.duration_s=60"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    instances = set()
+    try:
+        logs = {v: tmp_path / "logs" / f"{v}-fcu.log" for v in ("adaptive", "fixed")}
+        end = time.monotonic() + 120
+        while not all(p.exists() and "armed at" in p.read_text() for p in logs.values()):
+            assert proc.poll() is None and time.monotonic() < end, "the variants never armed"
+            time.sleep(0.1)
+        for v, p in logs.items():
+            instances.add(int(p.read_text().split("fcu instance ")[1].split(":")[0]))
+        fixed = int(logs["fixed"].read_text().split("fcu instance ")[1].split(":")[0])
+        pid = next(pid for pid, args in _daemon_pids({fixed}).items() if "fcu.daemon.main" in args)
+        os.kill(pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 3, err
+    assert "fcu exited with code -9" in err, err
+    time.sleep(0.5)
+    assert instances and not _daemon_pids(instances)
     assert no_daemons_left(str(tmp_path))
