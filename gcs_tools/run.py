@@ -176,9 +176,10 @@ def start_recorder(mcap_path, instance, port_base, log_path, timeout=30.0, check
 
 
 def stop_recorder(proc, timeout=20.0) -> int:
-    """SIGINT: the recorder drains what arrived, finishes the MCAP file and closes its session."""
+    """SIGTERM: the recorder drains what arrived, finishes the MCAP file and closes its session (one still
+    importing, before its handler is in place, just ends: it had recorded nothing)."""
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
@@ -281,9 +282,9 @@ def _raise_exit(signum, frame):
     raise SystemExit(128 + signum)
 
 
-def _variant_worker(queue, path, name, overrides, out_dir, instance) -> None:
+def _variant_worker(conn, path, name, overrides, out_dir, instance) -> None:
     """One variant in its own process (so variants fly concurrently without sharing a GIL): fly, summarise,
-    draw its figures; report progress and the result through `queue`."""
+    draw its figures; report progress and the result through `conn` (one end of a pipe)."""
     signal.signal(signal.SIGTERM, _raise_exit)  # terminate() → the finally blocks stop the daemons
     try:
         from .plot import plot_mcap
@@ -296,16 +297,16 @@ def _variant_worker(queue, path, name, overrides, out_dir, instance) -> None:
             now = time.monotonic()
             if now - last[0] >= 0.2:
                 last[0] = now
-                queue.put(("progress", name, t))
+                conn.send(("progress", name, t))
 
         run, log = run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=True, progress=progress)
         figures = [os.path.relpath(str(p), out_dir)
                    for p in plot_mcap(run["recording"], os.path.join(out_dir, name), log=lambda *_: None)]
-        queue.put(("result", name, run, log, figures))
+        conn.send(("result", name, run, log, figures))
     except KeyboardInterrupt:
-        queue.put(("error", name, "KeyboardInterrupt", "interrupted"))
+        conn.send(("error", name, "KeyboardInterrupt", "interrupted"))
     except BaseException as e:  # noqa: BLE001 - reported to the parent, which exits with the right code
-        queue.put(("error", name, type(e).__name__, str(e)))
+        conn.send(("error", name, type(e).__name__, str(e)))
 
 
 class FlightFailed(RuntimeError):
@@ -334,6 +335,7 @@ def run_scenario_daemons(path, out_dir, overrides=(), speed=None, quiet=False, i
     """Every variant of the scenario at once (up to `jobs` at a time, default one per core), each on its own
     instance and in its own worker process; then the comparison figures, summary.json and report.md."""
     import multiprocessing as mp
+    from multiprocessing import connection as mp_connection
 
     overrides = list(overrides)
     if speed is not None:
@@ -347,44 +349,48 @@ def run_scenario_daemons(path, out_dir, overrides=(), speed=None, quiet=False, i
     result = {"scenario": scenario.name, "runs": {}}
     logs, figures = {}, {}
     ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
     prog = None if quiet else MultiProgress(scenario.name, {n: scenario.variants[n]["scenario.duration_s"]
                                                             for n in names})
-    pending, running, started = list(names), {}, {}
+    pending, running, conns, started = list(names), {}, {}, {}
     failure = None
     try:
         while pending or running:
             while pending and len(running) < jobs and failure is None:
                 name = pending.pop(0)
+                rx, tx = ctx.Pipe(duplex=False)  # a pipe per worker: nothing shared to leak when one is stopped
                 p = ctx.Process(target=_variant_worker, name=f"gcs-run-{name}",
-                                args=(queue, scenario.path, name, overrides, out_dir, instances[name]))
+                                args=(tx, scenario.path, name, overrides, out_dir, instances[name]))
                 p.start()
-                running[name], started[name] = p, time.monotonic()
-            if failure is not None and not running:
+                tx.close()
+                running[name], conns[name], started[name] = p, rx, time.monotonic()
+            if not running:
                 break
-            try:
-                msg = queue.get(timeout=0.5)
-            except Exception:  # queue.Empty: check for a worker that died without a word
-                for name, p in list(running.items()):
-                    if not p.is_alive() and p.exitcode not in (0, None):
-                        failure = failure or ChildDied(f"worker for {name} exited with code {p.exitcode}")
-                        running.pop(name)
-                continue
-            kind, name = msg[0], msg[1]
-            if kind == "progress":
-                if prog is not None:
-                    prog.update(name, msg[2])
-                continue
-            running.pop(name).join(10)
-            if kind == "result":
-                result["runs"][name], logs[name], figures[name] = msg[2], msg[3], msg[4]
-                if prog is not None:
-                    prog.done(name, time.monotonic() - started[name])
-            else:
-                failure = failure or ERRORS.get(msg[2], RuntimeError)(msg[3])
-                for p in running.values():  # one failed: stop the others (their finally blocks stop the daemons)
-                    p.terminate()
-                pending.clear()
+            ready = mp_connection.wait(list(conns.values()), timeout=0.5)
+            for name in [n for n, c in conns.items() if c in ready]:
+                try:
+                    msg = conns[name].recv()
+                except EOFError:  # the worker is gone without a result
+                    conns.pop(name).close()
+                    p = running.pop(name)
+                    p.join(10)
+                    failure = failure or ChildDied(f"worker for {name} exited with code {p.exitcode}")
+                    continue
+                kind = msg[0]
+                if kind == "progress":
+                    if prog is not None:
+                        prog.update(name, msg[2])
+                    continue
+                conns.pop(name).close()
+                running.pop(name).join(10)
+                if kind == "result":
+                    result["runs"][name], logs[name], figures[name] = msg[2], msg[3], msg[4]
+                    if prog is not None:
+                        prog.done(name, time.monotonic() - started[name])
+                else:
+                    failure = failure or ERRORS.get(msg[2], RuntimeError)(msg[3])
+                    for p in running.values():  # one failed: stop the others (their finally blocks stop the daemons)
+                        p.terminate()
+                    pending.clear()
     except KeyboardInterrupt:
         for p in running.values():
             if p.is_alive():
