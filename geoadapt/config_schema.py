@@ -293,10 +293,41 @@ SCHEMA: tuple[Key, ...] = (
         "false = free-running loop at fcu.rate_hz on the monotonic clock."),
     Key("fcu.state_timeout_s", FLOAT, 0.5, "State feed lost when no ODOMETRY arrives for this long (wall clock).",
         "s", gt=0.0),
+    Key("fcu.state_lost.descent_accel_g", FLOAT, 0.05,
+        "Safe command while the state feed is lost and the vehicle is armed in the air: four equal motors "
+        "(no torque), collective m̂ g (1 − δ) with δ = this fraction of g until the vehicle descends at "
+        "`descent_speed` (from its last known vertical velocity), then δ = 0 (fcu/core/safe_command.py). "
+        "On the ground or disarmed: motors off.", ge=0.0, le=0.5),
+    Key("fcu.state_lost.descent_speed", FLOAT, 0.5,
+        "Open-loop descent speed the safe command aims at while the state feed is lost (exact only if m̂ is "
+        "the true mass).", "m/s", ge=0.0, le=5.0),
+    Key("fcu.datalink.loss_timeout_s", FLOAT, 10.0,
+        "Default of PX4's COM_DL_LOSS_T: the GCS connection is lost when no HEARTBEAT of type MAV_TYPE_GCS "
+        "has arrived for this long (wall clock), counted only once one has been seen.", "s", ge=5.0, le=300.0),
+    Key("fcu.datalink.loss_action", INT, 0,
+        "Default of PX4's NAV_DLL_ACT, the GCS-connection-loss failsafe while armed: 0 disabled (PX4's default), "
+        "1 Hold, 2 Return (lands here: no Return mode), 3 Land, 5 Terminate and 6 Lockdown (both disarm); 4 is "
+        "not a value. Not taken in Land; Hold, then the action after COM_FAIL_ACT_T, as PX4.", ge=0, le=6),
+    Key("fcu.geofence.enabled", BOOL, True,
+        "Refuse setpoints and takeoff targets outside the box or faster than max_speed (STATUSTEXT with the "
+        "reason); Land, Hold and failsafe actions are never refused. On by default, with a box that fits the "
+        "seed's trajectory (within 1 m of the origin) ten times over."),
+    Key("fcu.geofence.box_min", VEC3, (-10.0, -10.0, -10.0),
+        "Lower corner of the fence box, world NED (box_min[2] is the ceiling: +z is down); < box_max per axis.",
+        "m"),
+    Key("fcu.geofence.box_max", VEC3, (10.0, 10.0, 10.0),
+        "Upper corner of the fence box, world NED (box_max[2] is the floor).", "m"),
+    Key("fcu.geofence.max_speed", FLOAT, 5.0, "Largest setpoint speed (norm of the given velocity components).",
+        "m/s", gt=0.0),
     Key("fcu.spin_s", FLOAT, 0.0003,
         "Busy-poll window before sleeping while waiting for a state (lockstep) or a tick (free-running).",
         "s", ge=0.0, le=0.01),
     Key("fcu.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry every control tick."),
+    Key("fcu.telemetry.connect", STR, None,
+        "Other Zenoh routers the fcu's router also connects to, comma-separated proto/host:port (e.g. "
+        "\"tcp/127.0.0.1:7447\", vehicle 0's fcu): several vehicles then share one key space, and a tool on any "
+        "one router sees geoadapt/*/** of all of them (`gcs fleet` sets it). Retried in the background; absent "
+        "= none (the default).", nullable=True),
     Key("fcu.geodetic_origin", FLOATS, (47.397742, 8.545594, 488.0),
         "Geodetic position of the local NED origin: [latitude deg, longitude deg, altitude m AMSL] "
         "(PX4 SITL's default home).", length=3),

@@ -459,3 +459,36 @@ def test_param_change_takes_effect(cmd):
     v.run(15.0, until=lambda o: o.nav_state == NavState.AUTO_LOITER)
     assert v.x[2] == pytest.approx(-4.0)
     assert cmd.params.set("COM_OBL_RC_ACT", encode_param_value(3, INT32), INT32).error is None
+
+
+def test_state_regained_replans_from_the_new_state_and_holds_off_adaptation():
+    from fcu.commander import LandDetector
+    from fcu.commander.commander import ADAPT_HOLDOFF_S
+
+    cmd = Commander(build_param_store(default_config(), sysid=1), land_detector=LandDetector(free_space=True))
+    v, _ = offboard_flight(cmd)
+    assert cmd.airborne and v.step().adapt_allowed
+    cmd.state_lost(v.t)
+    assert "Failsafe: motors level, descending slowly (open loop)" in texts(cmd.drain_statustext())  # airborne
+    assert cmd.nav_state == NavState.AUTO_LOITER
+    t_back = v.t + 1.0
+    new_x = (1.0, -0.5, -4.2)  # where the open-loop descent (or a restarted plant) left the vehicle
+    cmd.state_restored(t_back)  # the daemon's call comes first, then the state itself
+    cmd.on_state(t_back, new_x, (0.0, 0.0, 0.5), quat_yaw(0.0), (0.0,) * 3)
+    assert cmd.reference.sample(t_back + 5.0).x == pytest.approx(new_x)  # Hold where it is now
+    v.t, v.x = t_back, new_x
+    out = v.run(ADAPT_HOLDOFF_S - 0.01)
+    assert out.armed and not out.adapt_allowed  # the error it came back with is not a mass error
+    out = v.run(0.02)
+    assert out.adapt_allowed
+
+
+def test_state_lost_on_the_ground_says_nothing_about_a_descent(cmd):
+    Vehicle(cmd)
+    command(cmd, 0.0, ARM, 1.0)
+    cmd.tick(0.0)
+    assert not cmd.airborne  # armed, not lifted off: the safe command is motors off
+    cmd.state_lost(0.1)
+    assert texts(cmd.drain_statustext()) == ["Failsafe: vehicle state lost"]
+    fs = cmd.failsafe
+    assert fs.state_lost and not fs.gcs_lost and not fs.datalink and fs.active

@@ -47,7 +47,7 @@ def test_stream_rows_are_the_link_defaults(doc):
 
 
 def test_write_replaces_the_blocks_in_place(tmp_path, doc):
-    stale = doc.replace("| 13 | `GA_KX` | REAL32 | 2.0 |", "| 13 | `GA_KX` | REAL32 | 9.0 |")
+    stale = re.sub(r"(\| \d+ \| `GA_KX` \| REAL32 \| )2\.0 \|", r"\g<1>9.0 |", doc)  # whatever its index
     assert stale != doc
     f = tmp_path / "protocol.md"
     f.write_text(stale, encoding="utf-8")

@@ -44,10 +44,31 @@ PX4 behaviour reproduced (protocol-facts §1-§3; PX4 Commander.cpp, UserModeInt
 - `offboard_since`: vehicle time at which OFFBOARD engaged while armed (mode entry when armed, or
   arming in OFFBOARD); None otherwise. Flight scripts take it as trajectory time 0.
 - Vehicle-state loss (`state_lost`): failsafe flag (system_status CRITICAL), OFFBOARD falls back
-  to Hold; cleared when a state arrives again.
+  to Hold; the daemon flies the open-loop safe command meanwhile (fcu/core/safe_command.py: motors off
+  unless `airborne`). Cleared when a state arrives again ("Vehicle state regained"); then, if armed, the
+  current mode re-plans from the state that came back (Hold holds where the vehicle is *now*, not where
+  it was lost), and the adaptive law waits ADAPT_HOLDOFF_S before it runs again.
+- GCS connection (PX4 Commander::dataLinkCheck + failsafe NAV_DLL_ACT): `on_gcs_heartbeat` for every
+  HEARTBEAT of type MAV_TYPE_GCS, `check_datalink` often (the daemon: on its wall-clock duties). Once a
+  GCS heartbeat has been seen, none for more than COM_DL_LOSS_T → "Connection to ground station lost"
+  (`failsafe.gcs_lost`, whatever NAV_DLL_ACT). If armed, NAV_DLL_ACT ≠ 0 and not in Land (PX4 ignores
+  the loss while landing): Hold at once ("Failsafe: no GCS connection, holding", `failsafe.datalink`),
+  then for 2 Return / 3 Land → Land, 5 Terminate / 6 Lockdown → disarm after COM_FAIL_ACT_T. A GCS
+  heartbeat → "GCS connection regained"; PX4's clear conditions: the Hold action (and an action still
+  pending) clear with it and the mode goes back to what it was if that mode can run; Land clears on a
+  user mode change or disarm. With NAV_DLL_ACT ≠ 0, arming needs a GCS connection ("No connection to
+  the ground control station", PX4's arming check). The link timeout runs on the clock the daemon
+  passes as `link_now` (wall clock: heartbeats are paced by the GCS's wall clock, so a lockstep run at
+  10x real time must not see 10 s of vehicle time between two 1 Hz heartbeats); mode changes happen at
+  vehicle time `now`.
+- Geofence (`geofence.py`, `fcu.geofence.*`): a setpoint outside the box or faster than the limit, one
+  whose reference would leave the box before the offboard failsafe can stop it, and a takeoff target
+  outside the box are refused with a reason (STATUSTEXT, rate limited like other rejections; a refused
+  NAV_TAKEOFF is DENIED). Refused setpoints do not refresh the offboard signal.
 """
 from __future__ import annotations
 
+import copy
 import math
 from typing import NamedTuple
 
@@ -56,9 +77,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 from fcu.core.linalg import quat_to_R
 
 from . import modes
+from .geofence import Geofence, check_point, check_setpoint, stopping_point
 from .landed import ON_GROUND, LandDetector
 from .modes import PREVENTS_ARMING, NavState
-from .params import OBL_ACTIONS, ParamStore
+from .params import DLL_ACTIONS, OBL_ACTIONS, ParamStore
 from .reference_model import BlendedReference, Limits, plan_hold, plan_land, plan_takeoff
 from .setpoint import SetpointDecode, decode_attitude_target, decode_position_target_local_ned, yaw_from_R
 from .setpoint_reference import SetpointReference
@@ -91,6 +113,8 @@ DAEMON_COMMANDS = frozenset({
 BLEND_T_MIN = 0.5  # s: shortest reference blend (re-plans of a setpoint stream use this)
 REJECT_TEXT_INTERVAL = 1.0  # s: the same setpoint rejection is reported at most this often
 MAX_TAKEOFF_CLIMB = 1000.0  # m: a NAV_TAKEOFF altitude further up is clamped (ours; PX4 has no such bound)
+ADAPT_HOLDOFF_S = 2.0  # s: no adaptation this long after the state feed returns (see `on_state`)
+FENCE_BRAKE_FACTOR = 3.0  # the Hold's smooth stop takes ≈ 2.2x the ideal v²/2a (tests/test_geofence.py)
 
 
 def command_target_ok(command: int, target_system: int, target_component: int, sysid: int, compid: int) -> bool:
@@ -113,11 +137,13 @@ class CommandResult(NamedTuple):
 class FailsafeFlags(NamedTuple):
     offboard_lost: bool = False  # OFFBOARD fell back to Hold (until a user mode change or disarm)
     state_lost: bool = False  # no vehicle state for fcu.state_timeout_s
-    action_pending: bool = False  # holding before the COM_OBL_RC_ACT action
+    action_pending: bool = False  # holding before the COM_OBL_RC_ACT or NAV_DLL_ACT action
+    gcs_lost: bool = False  # no GCS HEARTBEAT for COM_DL_LOSS_T (reported whatever NAV_DLL_ACT says)
+    datalink: bool = False  # the NAV_DLL_ACT failsafe took over (clears as described in the module doc)
 
     @property
     def active(self) -> bool:
-        return self.offboard_lost or self.state_lost
+        return self.offboard_lost or self.state_lost or self.datalink
 
 
 class TickOutput(NamedTuple):
@@ -145,8 +171,10 @@ class Commander:
     """PX4-style commander (see the module docstring). `params` is a `ParamStore` with the fcu table."""
 
     def __init__(self, params: ParamStore, sysid: int = 1, compid: int = 1, origin_alt_m: float = 0.0,
-                 land_detector: LandDetector | None = None, daemon_commands=DAEMON_COMMANDS):
+                 land_detector: LandDetector | None = None, daemon_commands=DAEMON_COMMANDS,
+                 geofence: Geofence | None = None):
         self.params = params
+        self.geofence = geofence if geofence is not None else Geofence()
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.origin_alt_m = float(origin_alt_m)  # AMSL altitude of NED z = 0 (for NAV_TAKEOFF p7)
@@ -161,6 +189,14 @@ class Commander:
         self._yaw = 0.0
         self._state_time = None
         self._state_lost = False
+        self._replan_on_state = False  # the feed came back: re-plan from the next state
+        self._adapt_after = -math.inf  # vehicle time from which the adaptive law may run again
+        # GCS connection (times on the link clock, see the module docstring)
+        self._gcs_seen_at = None
+        self._gcs_lost = False
+        self._dl_failsafe = False
+        self._dl_action_at = None  # vehicle time of the deferred NAV_DLL_ACT action
+        self._dl_resume = None  # mode to go back to when the GCS returns (Hold action / action pending)
         # offboard signal
         self._sp = None
         self._sp_time = None
@@ -220,7 +256,19 @@ class Commander:
 
     @property
     def failsafe(self) -> FailsafeFlags:
-        return FailsafeFlags(self._offboard_lost, self._state_lost, self._action_at is not None)
+        return FailsafeFlags(self._offboard_lost, self._state_lost,
+                             self._action_at is not None or self._dl_action_at is not None,
+                             self._gcs_lost, self._dl_failsafe)
+
+    @property
+    def airborne(self) -> bool:
+        """Armed and not on the ground (last landed state): what the state-loss safe command holds up."""
+        return self._armed and self._landed_state != ON_GROUND
+
+    @property
+    def gcs_connected(self) -> bool:
+        """A GCS heartbeat has been seen and the connection is not lost."""
+        return self._gcs_seen_at is not None and not self._gcs_lost
 
     @property
     def last_setpoint_time(self) -> float | None:
@@ -266,23 +314,97 @@ class Commander:
             self._home = (self._x, self._yaw)
         if self._state_lost:
             self._state_lost = False
+            self._replan_on_state = True
             self._say(SEV_INFO, "Vehicle state regained")
+        if self._replan_on_state:
+            self._replan_on_state = False
+            # The tracking error the feed comes back with is what the open-loop safe command (or a plant
+            # that cut its motors) did, not a wrong mass: eq 40 would read it as one (m̂ ran to 3x the truth
+            # in tests). Let the controller settle first.
+            self._adapt_after = now + ADAPT_HOLDOFF_S
+            if self._armed:  # the reference is where the vehicle was lost: start again from where it is
+                self._ref = BlendedReference.rest(now, self._x, self._yaw)
+                self._activate(now)
         return True
 
     def state_restored(self, now) -> None:
-        """Optional: the state feed is back (also implied by the next valid `on_state`)."""
+        """Optional: the state feed is back (also implied by the next valid `on_state`, which re-plans)."""
         if self._state_lost and self._x is not None:
             self._state_lost = False
+            self._replan_on_state = True
             self._say(SEV_INFO, "Vehicle state regained")
 
     def state_lost(self, now) -> None:
-        """The daemon saw no state for fcu.state_timeout_s: failsafe (OFFBOARD falls back to Hold)."""
+        """The daemon saw no state for fcu.state_timeout_s: failsafe (OFFBOARD falls back to Hold); the
+        daemon flies the open-loop safe command until a state arrives again."""
         if self._state_lost:
             return
         self._state_lost = True
         self._say(SEV_CRITICAL, "Failsafe: vehicle state lost")
+        if self.airborne:
+            self._say(SEV_CRITICAL, "Failsafe: motors level, descending slowly (open loop)")
         if self._armed and self._nav == NavState.OFFBOARD:
             self._set_nav(now, NavState.AUTO_LOITER, user=False)
+
+    # ---------------------------------------------------------------- GCS connection (NAV_DLL_ACT)
+    def on_gcs_heartbeat(self, now, link_now=None) -> bool:
+        """A HEARTBEAT of type MAV_TYPE_GCS arrived (either link). now: vehicle time; link_now: the link
+        clock the timeout runs on (default: now). True if this regained a lost connection."""
+        self._gcs_seen_at = now if link_now is None else link_now
+        if not self._gcs_lost:
+            return False
+        self._gcs_lost = False
+        self._say(SEV_INFO, "GCS connection regained")
+        resume = self._dl_resume
+        if self._dl_failsafe and resume is not None:  # Hold action, or an action not taken yet
+            self._dl_failsafe = False
+            self._dl_action_at = None
+            self._dl_resume = None
+            if self._armed and resume != self._nav:
+                why = self._request_mode(now, resume)
+                if why is not None:
+                    self._say(SEV_WARNING, f"{why}: staying in {self._nav.display_name}")
+        return True
+
+    def check_datalink(self, now, link_now=None) -> bool:
+        """Declare the GCS connection lost after COM_DL_LOSS_T without a GCS heartbeat (only once one has
+        been seen) and take NAV_DLL_ACT. Cheap when nothing changes: call it as often as convenient.
+        True if the connection was declared lost just now (STATUSTEXTs are queued)."""
+        seen = self._gcs_seen_at
+        if seen is None or self._gcs_lost:
+            return False
+        t = now if link_now is None else link_now
+        if t - seen <= self._param("COM_DL_LOSS_T", 10.0):  # PX4: strictly more than the timeout
+            return False
+        self._gcs_lost = True
+        self._say(SEV_WARNING, "Connection to ground station lost")
+        act = int(self._param("NAV_DLL_ACT", 0))
+        if act == 0 or not self._armed:
+            return True
+        if self._nav == NavState.AUTO_LAND:  # PX4 ignores the loss while landing
+            return True
+        self._dl_failsafe = True
+        self._dl_resume = self._nav
+        self._set_nav(now, NavState.AUTO_LOITER, user=False)
+        self._say(SEV_WARNING, "Failsafe: no GCS connection, holding")
+        if act != 1:
+            self._dl_action_at = now + max(0.0, self._param("COM_FAIL_ACT_T", 5.0))
+            if now >= self._dl_action_at:
+                self._datalink_action(now)
+        return True
+
+    def _datalink_action(self, now):
+        self._dl_action_at = None
+        self._dl_resume = None  # from here on the failsafe clears only on a user mode change or disarm
+        act = int(self._param("NAV_DLL_ACT", 0))
+        name = DLL_ACTIONS.get(act, str(act))
+        if act in (2, 3):
+            note = " (Return not supported)" if act == 2 else ""
+            self._say(SEV_WARNING, f"Failsafe: no GCS connection, landing{note}")
+            self._set_nav(now, NavState.AUTO_LAND, user=False)
+        elif act in (5, 6):
+            self._say(SEV_CRITICAL, f"Failsafe: no GCS connection, disarming ({name})")
+            self._disarm(now, "failsafe")
 
     def on_setpoint(self, now, msg, current_yaw=None, current_R=None, q=None) -> SetpointDecode:
         """A SET_POSITION_TARGET_LOCAL_NED (pymavlink message or dict of fields) at vehicle time `now`.
@@ -309,13 +431,47 @@ class Commander:
         if not dec.accepted:
             self._report_reject(now, dec.reason)
             return dec
-        self._sp = dec.setpoint
+        sp = dec.setpoint
+        fence = self.geofence
+        why = check_setpoint(fence, sp) if fence.enabled else None
+        fly = self._armed and self._nav == NavState.OFFBOARD and not self._state_lost
+        if why is None and fly:
+            spref = self._spref
+            if fence.enabled:  # plan on a copy: a refused setpoint must leave the stream state untouched
+                spref = copy.copy(spref)
+            spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE", 5.0)
+            ref = spref.update(now, self._ref, sp, self._limits())
+            if fence.enabled:  # a resend too: it keeps an extrapolating tail alive for COM_OF_LOSS_T more
+                why = self._fence_reach(now, ref)
+        if why is not None:
+            self._report_reject(now, why)
+            return SetpointDecode(False, sp, why)
+        self._sp = sp
         self._sp_time = now
         self._sp_seen = True
-        if self._armed and self._nav == NavState.OFFBOARD and not self._state_lost:
-            self._spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE", 5.0)
-            self._ref = self._spref.update(now, self._ref, dec.setpoint, self._limits())
+        if fly:
+            self._spref, self._ref = spref, ref
         return dec
+
+    def _fence_reach(self, now, ref) -> str | None:
+        """Fence check of where `ref` comes to rest if nothing else arrives: a plan that ends at rest at its
+        target (a goto) is its target (already checked); an extrapolating one coasts until the offboard
+        gate fires (COM_OF_LOSS_T), then the Hold brakes it. A cheap upper bound of that stop first
+        (FENCE_BRAKE_FACTOR x the ideal v²/2a, at least BLEND_T_MIN long); only if it leaves the box is
+        the Hold planned for real (~0.1-0.3 ms) to decide, so streams far from the fence cost one sample."""
+        if ref.target is not None:
+            return None
+        t_gate = now + self._param("COM_OF_LOSS_T", 1.0)
+        s = ref.sample(t_gate)
+        P = self._param
+        bound = stopping_point(s.x, s.v, P("MPC_ACC_HOR", 3.0), P("MPC_ACC_UP_MAX", 4.0), P("MPC_ACC_DOWN_MAX", 3.0),
+                               FENCE_BRAKE_FACTOR, BLEND_T_MIN)
+        fence = self.geofence
+        if check_point(fence, s.x) is None and check_point(fence, bound) is None:
+            return None
+        hold = plan_hold(t_gate, ref, self._limits())
+        why = check_point(fence, s.x, "setpoint path")
+        return why if why is not None else check_point(fence, hold.sample(hold.t_end_pos).x, "setpoint path")
 
     def on_attitude_target(self, now, msg) -> SetpointDecode:
         """SET_ATTITUDE_TARGET: decoded as PX4 does, but not flown: the geometric controller here tracks
@@ -421,6 +577,13 @@ class Commander:
         yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
         previous = self._takeoff_request
         self._takeoff_request = (alt, yaw)
+        if self.geofence.enabled:
+            here = self._x if self._x is not None else self._ref.sample(now).x
+            why = check_point(self.geofence, (here[0], here[1], self._takeoff_z(say=False)), "takeoff target")
+            if why is not None:
+                self._takeoff_request = previous
+                self._say(SEV_CRITICAL, why)
+                return CommandResult(DENIED, why)
         if self._nav == NavState.AUTO_TAKEOFF and self._armed:
             self._activate(now)  # a new takeoff command while taking off: new target
             return CommandResult(ACCEPTED)
@@ -477,7 +640,7 @@ class Commander:
                 self._landed_since = None
         # Not on the ground, and not touching it: adaptation stops at ground contact (see landed.py).
         adapt = (self._armed and self._landed_state != ON_GROUND and not self._land.ground_contact
-                 and not self._state_lost)
+                 and not self._state_lost and now >= self._adapt_after)
         return TickOutput(self._armed, self._nav, self._ref, sample, adapt, self._landed_state, self.failsafe,
                           tuple(self.drain_statustext()), self._offboard_since)
 
@@ -490,6 +653,8 @@ class Commander:
         if self._action_at is not None and now >= self._action_at:
             self._action_at = None
             self._offboard_loss_action(now)
+        if self._dl_action_at is not None and now >= self._dl_action_at:
+            self._datalink_action(now)
 
     def _offboard_loss_action(self, now):
         act = int(self._param("COM_OBL_RC_ACT", 0))
@@ -542,6 +707,8 @@ class Commander:
             return f"{self._nav.display_name} mode not suitable for arming"
         if self._nav == NavState.OFFBOARD and not self.offboard_signal_fresh(now):
             return "no offboard signal (stream setpoints before arming in Offboard)"
+        if not self.gcs_connected and int(self._param("NAV_DLL_ACT", 0)) != 0:
+            return "No connection to the ground control station"
         return None
 
     def _arm(self, now) -> str | None:
@@ -567,6 +734,9 @@ class Commander:
         self._offboard_since = None
         self._offboard_lost = False
         self._action_at = None
+        self._dl_failsafe = False
+        self._dl_action_at = None
+        self._dl_resume = None
         self._landed_since = None
         self._takeoff_request = (None, None)
         self._nav = self._nav_after_disarm
@@ -588,6 +758,9 @@ class Commander:
         if user:
             self._offboard_lost = False
             self._action_at = None
+            self._dl_failsafe = False
+            self._dl_action_at = None
+            self._dl_resume = None
             if nav not in PREVENTS_ARMING and nav != NavState.AUTO_TAKEOFF:
                 self._nav_after_disarm = nav
         if nav != NavState.OFFBOARD:
@@ -613,21 +786,25 @@ class Commander:
         else:  # POSCTL, AUTO_LOITER
             self._ref = plan_hold(now, self._ref, self._limits())
 
-    def _takeoff_z(self) -> float:
-        """NED z of the takeoff target (PX4 navigator Takeoff::set_takeoff_position)."""
+    def _takeoff_z(self, say=True) -> float:
+        """NED z of the takeoff target (PX4 navigator Takeoff::set_takeoff_position); say=False: no
+        STATUSTEXT (the geofence check computes the target before the command is accepted)."""
         z_now = self._x[2] if self._x is not None else self._ref.sample(self._ref.t0).x[2]
         alt_now = self.origin_alt_m - z_now
         req_alt = self._takeoff_request[0]
         if req_alt is None:
             d = self._param("MIS_TAKEOFF_ALT", 2.5)
             alt = alt_now + d
-            self._say(SEV_INFO, f"Using default takeoff altitude: {d:.1f} m")
+            if say:
+                self._say(SEV_INFO, f"Using default takeoff altitude: {d:.1f} m")
         else:
             alt = req_alt
         if alt > alt_now + MAX_TAKEOFF_CLIMB:
             alt = alt_now + MAX_TAKEOFF_CLIMB
-            self._say(SEV_CRITICAL, f"Takeoff altitude limited to {MAX_TAKEOFF_CLIMB:.0f} m above the vehicle")
+            if say:
+                self._say(SEV_CRITICAL, f"Takeoff altitude limited to {MAX_TAKEOFF_CLIMB:.0f} m above the vehicle")
         if alt < alt_now:
             alt = alt_now
-            self._say(SEV_CRITICAL, "Already higher than takeoff altitude")
+            if say:
+                self._say(SEV_CRITICAL, "Already higher than takeoff altitude")
         return self.origin_alt_m - alt

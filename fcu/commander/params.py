@@ -102,6 +102,7 @@ class ParamSpec:
     readonly: bool = False
     config_key: str | None = None
     min_exclusive: bool = False
+    choices: tuple | None = None  # INT32 enums with gaps (e.g. NAV_DLL_ACT has no 4): the admissible values
 
     def __post_init__(self):
         if not 0 < len(self.name) <= 16 or not self.name.isascii():
@@ -117,6 +118,8 @@ class ParamSpec:
             return f"{self.name}: {_fmt(value)} out of range ({'>' if self.min_exclusive else '>='} {_fmt(self.min)})"
         if self.max is not None and value > self.max:
             return f"{self.name}: {_fmt(value)} out of range (<= {_fmt(self.max)})"
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name}: {_fmt(value)} is not one of {', '.join(_fmt(c) for c in self.choices)}"
         return None
 
 
@@ -317,13 +320,16 @@ def _real(name, default, lo=None, hi=None, unit="", desc="", key=None, lo_excl=F
     return ParamSpec(name, REAL32, float(default), lo, hi, unit, desc, readonly, key, lo_excl)
 
 
-def _int(name, default, lo=None, hi=None, unit="", desc="", key=None, readonly=False):
-    return ParamSpec(name, INT32, default, lo, hi, unit, desc, readonly, key)
+def _int(name, default, lo=None, hi=None, unit="", desc="", key=None, readonly=False, choices=None):
+    return ParamSpec(name, INT32, default, lo, hi, unit, desc, readonly, key, choices=choices)
 
 
 # COM_OBL_RC_ACT values (PX4 commander_params.c).
 OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold", 6: "Terminate",
                7: "Disarm"}
+# NAV_DLL_ACT values (PX4 navigator_params.c; 4 is unused). Here Return lands (no Return mode) and
+# Terminate / Lockdown disarm (no flight termination).
+DLL_ACTIONS = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Lockdown"}
 
 
 def build_param_specs(cfg, sysid: int = 1) -> list:
@@ -355,6 +361,12 @@ def build_param_specs(cfg, sysid: int = 1) -> list:
             f"{k} {v}" for k, v in OBL_ACTIONS.items())),
         _real("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, "s", "Delay in Hold before the failsafe action"),
         _real("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "Auto-disarm after landing (<= 0 disables)"),
+        _real("COM_DL_LOSS_T", g("fcu.datalink.loss_timeout_s"), 5.0, 300.0, "s",
+              "GCS connection lost after this long without a GCS HEARTBEAT (wall clock)",
+              "fcu.datalink.loss_timeout_s"),
+        _int("NAV_DLL_ACT", g("fcu.datalink.loss_action"), 0, 6, "", "GCS connection loss failsafe: " + ", ".join(
+            f"{k} {v}" for k, v in DLL_ACTIONS.items()) + " (Return lands, Terminate/Lockdown disarm)",
+             "fcu.datalink.loss_action", choices=tuple(DLL_ACTIONS)),
         # PX4 navigator / multicopter position control
         _real("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "Default takeoff altitude above the current position"),
         _real("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "Horizontal speed in autonomous modes"),

@@ -6,6 +6,22 @@ monotonic-clock loop at `fcu.rate_hz` (sleep, then a short spin) that uses the n
 its period, compute time and overruns. Vehicle time (``time_boot_ms`` on the GCS links, trajectory time
 of setpoints) is the plant's sim time in lockstep and the monotonic clock since start when free-running.
 HEARTBEATs go out on the wall clock (1 Hz) so clients see the vehicle even while the plant is paused.
+
+Failsafes (issue 7; the decisions are the commander's, fcu/commander/commander.py):
+- State feed lost (no new ODOMETRY for fcu.state_timeout_s, wall clock): the controller stops (it is never
+  stepped on a stale state), and every SAFE_RESEND_S of wall time the open-loop safe command
+  (fcu/core/safe_command.py: equal motors, m̂ g (1 − δ) descending slowly; zero on the ground or disarmed)
+  goes to the plant, stamped with the last state's time_usec, together with fcu/status and
+  fcu/actuator_motors on Zenoh. Free-running, the plant applies it (it holds the newest command). In
+  lockstep the plant only advances on the answer to the state it is waiting for, so the safe command only
+  matters there if the fcu did see that state (its answer was lost); otherwise the plant counts it as
+  stale and its clock, hence the vehicle, stands still (plant/daemon/server.py). Position streams stop
+  while there is no state; HEARTBEAT (system_status CRITICAL when armed) and STATUSTEXT go on.
+- A plant that restarted (its clock went back) is taken as a new feed: vehicle time goes on from where it
+  was (+ one period), so time_boot_ms and the commander's clock never run backwards; the plant link keeps
+  echoing the plant's own stamps.
+- GCS heartbeats (type MAV_TYPE_GCS, either link) feed the commander's COM_DL_LOSS_T / NAV_DLL_ACT check on
+  the wall clock (seconds since the fcu started).
 """
 from __future__ import annotations
 
@@ -16,8 +32,12 @@ import time
 from pymavlink.dialects.v20 import common as mav
 
 from fcu.commander import Commander, LandDetector, build_param_store, command_target_ok
+from fcu.commander.geofence import Geofence
+from fcu.commander.params import DLL_ACTIONS
 from fcu.core.controller import AdaptiveGeometricController
 from fcu.core.inertia import J_bar
+from fcu.core.safe_command import safe_motor_commands
+from geoadapt.config import ConfigError
 
 from . import gcs_messages as gm
 from .gcs_port import GcsPort
@@ -27,6 +47,8 @@ from .telemetry import make_telemetry
 
 STREAM_SLOTS_PER_S = 100  # stream service period 10 ms of vehicle time
 STREAM_SLACK_S = 0.0049  # a message due within half a slot goes out in this slot
+SAFE_RESEND_S = 0.02  # state feed lost: the safe command goes to the plant this often (wall clock)
+SELF_STALL_S = 0.25  # the loop did not run for this long: it was us that stalled (see _wall_duties)
 ESTIMATE_NAMES = ("m_hat", "Jxx_hat", "Jyy_hat", "Jzz_hat", "Jxy_hat", "Jxz_hat", "Jyz_hat")
 SEV_INFO, SEV_WARNING, SEV_CRITICAL = mav.MAV_SEVERITY_INFO, mav.MAV_SEVERITY_WARNING, mav.MAV_SEVERITY_CRITICAL
 # Commands the daemon answers itself (streams, messages); the rest go to the commander, which is told
@@ -68,6 +90,15 @@ class FcuApp:
         self.lockstep = cfg["fcu.lockstep"]
         self.rate_hz = cfg["fcu.rate_hz"]
         self.ctrl = AdaptiveGeometricController.from_config(cfg)
+        # Checks across elements the schema cannot express, before anything is bound.
+        if cfg["fcu.datalink.loss_action"] not in DLL_ACTIONS:
+            raise ConfigError("fcu.datalink.loss_action", "must be one of " + ", ".join(
+                f"{k} ({v})" for k, v in DLL_ACTIONS.items()) + f" (got {cfg['fcu.datalink.loss_action']})")
+        try:
+            geofence = Geofence.from_config(cfg)
+        except ValueError as e:
+            key, _, msg = str(e).partition(": ")
+            raise ConfigError(key, msg) from None
         self.params = build_param_store(cfg, sysid=self.sysid)
         self.params.subscribe(self._on_param)
         self.origin = tuple(cfg["fcu.geodetic_origin"])
@@ -75,8 +106,10 @@ class FcuApp:
         # not wait for a liftoff before it lets the adaptive law run.
         self.commander = Commander(self.params, sysid=self.sysid, compid=1, origin_alt_m=self.origin[2],
                                    land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]),
-                                   daemon_commands=STREAM_COMMANDS)
+                                   daemon_commands=STREAM_COMMANDS, geofence=geofence)
         self.state_timeout_s = cfg["fcu.state_timeout_s"]
+        self.descent_accel_g = cfg["fcu.state_lost.descent_accel_g"]
+        self.descent_speed = cfg["fcu.state_lost.descent_speed"]
         self.allowed_sysids = frozenset(int(round(x)) for x in cfg["fcu.gcs.allowed_sysids"])
         self.spin_s = cfg["fcu.spin_s"]
         self.plant = PlantPort(host, cfg["link.plant_port_base"] + instance, self.sysid, lockstep=self.lockstep)
@@ -97,7 +130,13 @@ class FcuApp:
         self.vehicle_t = 0.0  # s
         self.state = None  # newest PlantState
         self.last_state_wall = None
+        self._answered_wall = 0.0  # wall time the last control step's command went out
+        self._duties_wall = 0.0  # wall time of the previous _wall_duties
         self.state_lost = False
+        self.lost_wall = None  # wall time the state feed was declared lost
+        self._next_safe = 0.0
+        self.safe_sends = 0
+        self._t_offset_us = 0  # vehicle time = plant stamp + offset (grows when the plant restarts)
         self.prev_t_usec = None
         self.last_out = None
         self.last_ref = None
@@ -165,12 +204,46 @@ class FcuApp:
             base, custom, status = self.commander.heartbeat()
             for link in self.links:
                 link.send(gm.heartbeat(link.mav, base, custom, status))
-        if self.last_state_wall is not None and not self.state_lost and \
-                wall - self.last_state_wall > self.state_timeout_s:
-            self.state_lost = True
-            self.commander.state_lost(self.vehicle_t)
+        cmdr = self.commander
+        if cmdr.check_datalink(self.vehicle_t, wall - self.boot_wall):
+            self.log(f"GCS connection lost at t={self.vehicle_t:.3f} s (no GCS HEARTBEAT for "
+                     f"{self.params.get('COM_DL_LOSS_T'):g} s), mode {cmdr.nav_state.name}")
             self._flush_texts()
-            self.log(f"state feed lost at t={self.vehicle_t:.3f} s (no ODOMETRY for {self.state_timeout_s} s)")
+            self._send_heartbeats()
+        # A stall of our own is not the plant's silence: in lockstep the plant cannot send the next state
+        # before our answer, so the wait starts at whichever came last; and right after this loop itself was
+        # held up (GC, scheduling: no duties for SELF_STALL_S) the socket is read once more before judging.
+        prev, self._duties_wall = self._duties_wall, wall
+        seen = self.last_state_wall
+        if self.lockstep and seen is not None and self._answered_wall > seen:
+            seen = self._answered_wall
+        if seen is not None and not self.state_lost and wall - seen > self.state_timeout_s \
+                and wall - prev < SELF_STALL_S:
+            self.state_lost = True
+            self.lost_wall = self._next_safe = wall
+            cmdr.state_lost(self.vehicle_t)
+            self._flush_texts()
+            what = "level open-loop descent" if cmdr.airborne else "motors off"
+            self.log(f"state feed lost at t={self.vehicle_t:.3f} s (no ODOMETRY for {self.state_timeout_s} s): "
+                     f"{what}")
+        if self.state_lost and wall >= self._next_safe:
+            self._next_safe = wall + SAFE_RESEND_S
+            self._send_safe_command(wall)
+
+    def _send_safe_command(self, wall: float) -> None:
+        """The open-loop safe command (module docstring), to the plant and to Zenoh."""
+        cmdr, st, law = self.commander, self.state, self.ctrl.law
+        motors = safe_motor_commands(law.m_hat, self.ctrl.g, self.ctrl.mixer, wall - self.lost_wall,
+                                     armed=cmdr.armed, on_ground=not cmdr.airborne,
+                                     descent_accel_g=self.descent_accel_g, descent_speed=self.descent_speed,
+                                     vz0=st.v[2] if st is not None else 0.0)
+        t_usec = st.t_usec if st is not None else 0
+        self.plant.send_actuators(t_usec, motors, cmdr.armed)
+        self.last_motors = motors
+        self.safe_sends += 1
+        if self.telemetry is not None:
+            self.telemetry.publish_failsafe(self.vehicle_t, t_usec, motors, cmdr.armed, cmdr.nav_state,
+                                            cmdr.heartbeat()[1], cmdr.failsafe, cmdr.landed_state)
 
     def _run_lockstep(self) -> None:
         fds = self._fds()
@@ -181,8 +254,8 @@ class FcuApp:
             # Busy-poll the plant socket briefly (its next state usually comes within ~50 µs), then sleep.
             ready = self._spin(plant_fd, self.spin_s)
             if not ready:
-                try:
-                    r, _, _ = select.select(fds, [], [], 0.05)
+                try:  # wake up often enough for the safe command while the feed is lost
+                    r, _, _ = select.select(fds, [], [], SAFE_RESEND_S if self.state_lost else 0.05)
                 except InterruptedError:
                     continue
                 ready = bool(r)
@@ -235,7 +308,7 @@ class FcuApp:
             # Δt is the measured period, bounded so one host stall cannot kick the adaptive law.
             dt = period if last_wall is None else min(max(wall - last_wall, 0.2 * period), 5.0 * period)
             last_wall = wall
-            if self.state is not None:
+            if self.state is not None and not self.state_lost:  # lost: _wall_duties sends the safe command
                 self._step(self.state, self.vehicle_t, dt, wall, budget_s=period)
 
     @staticmethod
@@ -253,18 +326,26 @@ class FcuApp:
         self.state_lost = False
         self.commander.state_restored(self.vehicle_t)
         self._flush_texts()
-        self.log(f"state feed restored at t={self.vehicle_t:.3f} s")
+        lost_for = time.monotonic() - self.lost_wall
+        self.log(f"state feed restored (last state t={self.vehicle_t:.3f} s) after {lost_for:.3f} s without it "
+                 f"(safe commands sent so far: {self.safe_sends})")
 
     def _on_state(self, st, budget_s: float) -> None:
         wall = time.monotonic()
         self.last_state_wall = wall
         if self.state_lost:
             self._state_back()
-        t = st.t_usec * 1e-6
-        if self.prev_t_usec is None or st.t_usec <= self.prev_t_usec:
+        prev = self.prev_t_usec
+        if prev is None or st.t_usec <= prev:
             dt = 1.0 / self.rate_hz  # first state, or the plant restarted
+            if prev is not None:  # its clock began again: vehicle time goes on from where it was
+                self._t_offset_us += prev + int(round(1e6 / self.rate_hz)) - st.t_usec
+                self.log(f"plant restarted (its clock went back from {prev * 1e-6:.3f} s to "
+                         f"{st.t_usec * 1e-6:.3f} s): vehicle time goes on at "
+                         f"t={(st.t_usec + self._t_offset_us) * 1e-6:.3f} s")
         else:
-            dt = (st.t_usec - self.prev_t_usec) * 1e-6
+            dt = (st.t_usec - prev) * 1e-6
+        t = (st.t_usec + self._t_offset_us) * 1e-6
         self.prev_t_usec = st.t_usec
         self.state = st
         self.vehicle_t = t
@@ -305,7 +386,7 @@ class FcuApp:
         for sev, text in tick.statustexts:
             self._statustext(sev, text)
         self._send_streams(t, st, ref)
-        wall1 = time.monotonic()
+        wall1 = self._answered_wall = time.monotonic()
         self.stats.tick(wall0, wall1, budget_s)
         if self.telemetry is not None:
             self.telemetry.publish_tick(t, st, ref, out, tick, self.ctrl, self.stats, dt,
@@ -430,7 +511,11 @@ class FcuApp:
             return
         t = self.vehicle_t
         if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            pass  # GCS liveness (for a GCS-loss failsafe) is tracked by the commander in a later step
+            if msg.type == mav.MAV_TYPE_GCS:  # PX4 counts only GCS heartbeats as the GCS connection
+                if self.commander.on_gcs_heartbeat(t, time.monotonic() - self.boot_wall):
+                    self.log(f"GCS connection regained at t={t:.3f} s (from {src[0]}/{src[1]} on {link.name})")
+                    self._flush_texts()
+                    self._send_heartbeats()
         elif mid == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             self.commander.on_setpoint(t, msg)
             self._flush_texts()
@@ -561,7 +646,8 @@ class FcuApp:
             rej[f"plant.{k}"] = v
         return (f"fcu instance {self.instance} exiting: steps={self.stats.steps} t={self.vehicle_t:.3f} s "
                 f"overruns={self.stats.overruns} mean_compute_us={1e6 * self.stats.sum_compute_s / max(1, self.stats.steps):.1f} "
-                f"max_compute_us={1e6 * self.stats.max_compute_s:.0f} plant_duplicates={self.plant.duplicates} rejects={rej}")
+                f"max_compute_us={1e6 * self.stats.max_compute_s:.0f} plant_duplicates={self.plant.duplicates} "
+                f"plant_restarts={self.plant.restarts} safe_commands={self.safe_sends} rejects={rej}")
 
     def close(self) -> None:
         if getattr(self, "telemetry", None) is not None:

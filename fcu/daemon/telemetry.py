@@ -14,13 +14,24 @@ from fcu.core.inertia import J_bar
 from geoadapt.telemetry.keys import daemon_prefix
 from geoadapt.telemetry.publisher import TelemetryPublisher
 from geoadapt.telemetry.schema import declare_schema_queryable
-from geoadapt.telemetry.session import daemon_config, declare_liveliness_token, telemetry_endpoint
+from geoadapt.telemetry.session import daemon_config, declare_liveliness_token, parse_endpoints, telemetry_endpoint
 from geoadapt.telemetry.types import FCU_TOPICS, TOPIC_TYPES
 
 NAN3 = (math.nan, math.nan, math.nan)
 ZERO3 = (0.0, 0.0, 0.0)
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
 NAN8 = (math.nan,) * 8
+# fcu/status failsafe_flags bits (VehicleStatus.msg leaves their meaning to the fcu; new bits only get added)
+OFFBOARD_LOST, STATE_LOST, ACTION_PENDING, GCS_LOST, DATALINK_FAILSAFE = 1, 2, 4, 8, 16
+
+
+def failsafe_bits(fs) -> int:
+    """fcu/status failsafe_flags from a commander FailsafeFlags: 1 offboard signal lost (OFFBOARD fell back
+    to Hold), 2 vehicle state lost, 4 a failsafe action pending (holding for COM_FAIL_ACT_T), 8 GCS
+    connection lost (no GCS HEARTBEAT for COM_DL_LOSS_T), 16 the NAV_DLL_ACT failsafe took over."""
+    return ((OFFBOARD_LOST if fs.offboard_lost else 0) | (STATE_LOST if fs.state_lost else 0)
+            | (ACTION_PENDING if fs.action_pending else 0) | (GCS_LOST if fs.gcs_lost else 0)
+            | (DATALINK_FAILSAFE if fs.datalink else 0))
 
 
 def _enc(topic):
@@ -32,7 +43,12 @@ class FcuTelemetry:
         import zenoh
 
         self.endpoint = telemetry_endpoint(instance, cfg["link.zenoh_port_base"], cfg["link.host"])
-        self.session = zenoh.open(daemon_config(instance, "fcu", cfg["link.zenoh_port_base"], cfg["link.host"]))
+        # fcu.telemetry.connect: link this router to others (a fleet's one key space, session.py)
+        self.connect = parse_endpoints(cfg.get("fcu.telemetry.connect"))
+        self.session = zenoh.open(daemon_config(instance, "fcu", cfg["link.zenoh_port_base"], cfg["link.host"],
+                                                connect=self.connect))
+        if self.connect:
+            log(f"telemetry: router {self.endpoint} also connects to {', '.join(self.connect)}")
         try:
             self.token = declare_liveliness_token(self.session, instance, "fcu")
             self.queryable = declare_schema_queryable(self.session, instance)
@@ -76,9 +92,16 @@ class FcuTelemetry:
         pub("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting))
         pub("timing", self.e_tim(ts, dt, stats.compute_s, stats.overruns, stats.steps, self.pub.dropped))
         fs = tick.failsafe
-        flags = (1 if fs.offboard_lost else 0) | (2 if fs.state_lost else 0) | (4 if fs.action_pending else 0)
-        pub("status", self.e_sta(ts, tick.armed, int(tick.nav_state), custom_mode, fs.active, flags,
+        pub("status", self.e_sta(ts, tick.armed, int(tick.nav_state), custom_mode, fs.active, failsafe_bits(fs),
                                  int(tick.landed_state)))
+
+    def publish_failsafe(self, t, t_usec, motors, armed, nav_state, custom_mode, fs, landed_state) -> None:
+        """Outside control ticks (the state feed is lost): fcu/actuator_motors with the safe command and
+        fcu/status. t: vehicle time (s; in lockstep it stands still while the plant is silent)."""
+        ts = int(round(t * 1e6))
+        self.pub.publish("actuator_motors", self.e_mot(ts, t_usec, 0, tuple(motors) + NAN8))
+        self.pub.publish("status", self.e_sta(ts, armed, int(nav_state), custom_mode, fs.active, failsafe_bits(fs),
+                                              int(landed_state)))
 
     def close(self) -> None:
         try:

@@ -14,15 +14,21 @@ explicit endpoints only (the default would listen on ``tcp/[::]:0``, every inter
 For daemons and tools on different hosts run a standalone router (``zenohd -c configs/zenoh/router.json5``)
 and pass ``router="tcp/<host>:7447"`` to both builders: the daemons become peers of it, tools clients.
 
+Several vehicles on one host (``gcs fleet``): each fcu still runs its own router, and the fcus of vehicles
+k > 0 also connect theirs to vehicle 0's (``connect=``, config key ``fcu.telemetry.connect``), so one client
+on vehicle 0's router sees ``geoadapt/*/**`` of every vehicle (plant peer -> router k -> router 0 -> client,
+verified by tests/test_fleet.py). Routers forward only what someone subscribed to.
+
 Always close sessions (``with zenoh.open(cfg) as s`` or try/finally): an open one hangs process exit.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import zenoh
 
@@ -52,6 +58,28 @@ def telemetry_endpoint(instance: int = 0, port_base: int = DEFAULT_PORT_BASE, ho
     return f"tcp/{host}:{port}"
 
 
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def parse_endpoints(text: str | None) -> list[str]:
+    """``"tcp/127.0.0.1:7447, tcp/127.0.0.1:7448"`` -> a list of zenoh endpoints (None or "" -> []).
+
+    The value of ``fcu.telemetry.connect``. Raises ValueError naming the bad entry (``proto/host:port``,
+    proto tcp/udp/tls/quic, port 1..65535), so a typo is an error rather than a router that silently
+    never connects."""
+    if text is None:
+        return []
+    out = []
+    for item in (part.strip() for part in str(text).split(",")):
+        if not item:
+            continue
+        m = _ENDPOINT.match(item)
+        if m is None or not 0 < int(m.group(3)) < 65536:
+            raise ValueError(f"bad zenoh endpoint {item!r}: expected proto/host:port, e.g. tcp/127.0.0.1:7447")
+        out.append(item)
+    return out
+
+
 def daemon_config_dict(
     instance: int,
     role: str,
@@ -59,15 +87,29 @@ def daemon_config_dict(
     host: str = "127.0.0.1",
     *,
     router: str | None = None,
+    connect: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """The JSON5 document behind :func:`daemon_config` (useful for printing and tests)."""
+    """The JSON5 document behind :func:`daemon_config` (useful for printing and tests).
+
+    ``connect`` (fcu only, no standalone ``router``): other routers this fcu's router also connects to,
+    e.g. vehicle 0's fcu, so every vehicle's keys reach a tool on any one router (one key space for a
+    fleet). The connection is retried in the background: the other router may start later (measured on
+    eclipse-zenoh 1.10.2: open returns at once and the routers link up when the other one appears)."""
     if role not in DAEMONS:
         raise ValueError(f"role must be one of {DAEMONS}, got {role!r}")
     endpoint = telemetry_endpoint(instance, port_base, host)
+    connect = list(connect)
+    if connect and (role != "fcu" or router is not None):
+        raise ValueError("connect= is for the fcu's own router (not the plant, not with a standalone router)")
+    if endpoint in connect:
+        raise ValueError(f"the fcu's router cannot connect to its own endpoint {endpoint}")
     cfg = json.loads(json.dumps(_COMMON))
     if router is not None:
         # Standalone zenohd: both daemons are peers of it, listening nowhere.
         cfg.update(mode="peer", listen={"endpoints": []}, connect={"endpoints": [router], "retry": dict(RETRY)})
+    elif role == "fcu" and connect:
+        cfg.update(mode="router", listen={"endpoints": [endpoint]},
+                   connect={"endpoints": connect, "retry": dict(RETRY)})
     elif role == "fcu":
         cfg.update(mode="router", listen={"endpoints": [endpoint]}, connect={"endpoints": []})
     else:
@@ -82,10 +124,13 @@ def daemon_config(
     host: str = "127.0.0.1",
     *,
     router: str | None = None,
+    connect: Sequence[str] = (),
 ) -> zenoh.Config:
-    """Config for a daemon's session. ``role`` "fcu": router listening on ``tcp/host:port_base+N``;
-    "plant": peer connecting there. With ``router="tcp/h:p"`` both connect to that standalone router instead."""
-    return zenoh.Config.from_json5(json.dumps(daemon_config_dict(instance, role, port_base, host, router=router)))
+    """Config for a daemon's session. ``role`` "fcu": router listening on ``tcp/host:port_base+N`` (and
+    connecting to the routers in ``connect``); "plant": peer connecting there. With ``router="tcp/h:p"``
+    both connect to that standalone router instead."""
+    return zenoh.Config.from_json5(json.dumps(daemon_config_dict(instance, role, port_base, host, router=router,
+                                                                 connect=connect)))
 
 
 def tool_config_dict(

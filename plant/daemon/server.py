@@ -40,7 +40,14 @@ Lockstep (``plant.lockstep = true``, default): send state(t_k); wait for the com
 step the physics by one period with it; send state(t_{k+1}). Commands with any other stamp, or a second
 answer to t_k, are counted (``stale_commands``) and ignored. With no matching answer within
 ``plant.lockstep_timeout_s`` (wall) the same state is re-sent and a *stall* is counted (one log line per
-stall episode, one more when it ends); the plant never advances without a command. With a configured
+stall episode, one more when it ends); the plant never advances without a command. A command that answers
+no pending state is stale whatever sent it -- in particular the fcu's state-loss safe command, which the
+fcu re-sends every 20 ms of wall time stamped with the last state it saw: the plant is the clock, and
+letting such a command step the physics would make time run on the fcu's wall clock. So while the fcu
+is blind the simulated vehicle does not move (nothing can fall in a world that waits), and a safe command
+steps the plant only when it carries the pending stamp (the fcu did see that state but its answer was
+lost): then it is that state's answer like any other. Time passing without the fcu's control is the
+free-running case below, where the safe command is what holds the vehicle up. With a configured
 ``plant.fcu_address`` the first state goes out at once and is re-sent that way until the fcu answers. After
 each send the plant busy-polls the socket for ``plant.spin_s`` (300 us; the answer usually comes within
 ~50 us of fcu compute), then sleeps in select(). Speed factor ``plant.speed_factor``: 0 = as
@@ -49,9 +56,10 @@ origin + t / k; never when behind; more than 0.1 s behind re-bases the origin in
 
 Free-running (``plant.lockstep = false``): from the moment a peer is known, one step per period on absolute
 monotonic deadlines (sleep in select, then spin the last ``plant.spin_s``), wall period =
-period / speed_factor (speed_factor 0 = 1 here: real time); state sent every step; the newest command held;
+period / speed_factor (speed_factor 0 = 1 here: real time); state sent every step; the newest command held
+(stamps are not checked: a state-loss safe command from the fcu is applied like any other);
 motors cut (zeros) when no command arrived for ``plant.command_timeout_s`` (logged once, and once when
-commands resume). A loop more than max(0.1 s, 10 periods) late re-synchronises instead of sprinting
+commands resume): a silent fcu is a dead controller, and its ESCs stop. A loop more than max(0.1 s, 10 periods) late re-synchronises instead of sprinting
 (``overruns``).
 
 Robustness: every datagram is handled inside a try block; the fast decoder (geoadapt.plant_link) takes
