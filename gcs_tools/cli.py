@@ -12,6 +12,7 @@ import sys
 # Modules that provide sub-commands, in the order `gcs --help` lists them.
 TOOL_MODULES = (
     "gcs_tools.run",
+    "gcs_tools.fleet",
     "gcs_tools.simulate",
     "gcs_tools.flight",
     "gcs_tools.telemetry_view",
@@ -50,5 +51,17 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The `gcs` console script: like `main`, but a process that used Zenoh leaves without interpreter
+    finalisation (geoadapt/process_exit.py: it can abort there with "FATAL: exception not rethrown", which
+    would turn a finished `gcs record` into exit 134). Every tool closes its sessions before returning."""
+    code = main()
+    if "zenoh" in sys.modules:
+        from geoadapt.process_exit import hard_exit
+
+        hard_exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
