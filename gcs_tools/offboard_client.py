@@ -94,6 +94,10 @@ class OffboardClient:
             return
         if t == "HEARTBEAT":
             if m.get_srcComponent() == 1 and m.autopilot != mav.MAV_AUTOPILOT_INVALID:
+                if self.target_system is None:
+                    # our first heartbeat went nowhere (udpin: the vehicle's address was unknown); answer now,
+                    # so a vehicle that needs a GCS to arm (NAV_DLL_ACT != 0) sees one at once
+                    self._last_hb_sent = 0.0
                 self.target_system = m.get_srcSystem()
                 self.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
                 if m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

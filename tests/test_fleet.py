@@ -302,3 +302,11 @@ def test_ctrl_c_stops_every_vehicle(tmp_path):
     assert p.returncode == 130, err
     assert "interrupted" in err
     assert daemons_of({n0, n0 + 1}) == []
+
+
+def test_bad_router_link_fails_at_start():
+    """A typo in fcu.telemetry.connect is a config error at start (exit 2, naming the key), not a silent
+    flight without telemetry."""
+    r = subprocess.run([sys.executable, "-m", "fcu.daemon.main", "--config", SEED, "--instance", "0",
+                        "--set", 'fcu.telemetry.connect="tcp/127.0.0.1"'], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "fcu.telemetry.connect" in r.stderr

@@ -39,6 +39,13 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"fcu: config error: {e}", file=sys.stderr)
         return 2
+    from geoadapt.telemetry.session import parse_endpoints
+
+    try:  # a typo here would otherwise only disable telemetry at run time
+        parse_endpoints(cfg.get("fcu.telemetry.connect"))
+    except ValueError as e:
+        print(f"fcu: config error: fcu.telemetry.connect: {e}", file=sys.stderr)
+        return 2
 
     def log(line: str) -> None:
         print(f"fcu[{args.instance}]: {line}", flush=True)
