@@ -11,6 +11,7 @@ In-process use (scenario runner): ``record_to_mcap(session_or_config, path, stop
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -127,6 +128,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--until-quiet", type=float, default=None, help="stop once nothing arrived for S seconds")
     p.add_argument("--connect-timeout", type=float, default=None, help="give up if the router is not up after S s")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
+                   help="finish the file and exit once PID (the process that started this one) is gone")
     p.set_defaults(func=run)
 
 
@@ -141,6 +144,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"gcs record: directory {out.parent} does not exist", file=sys.stderr)
         return 2
     stop = threading.Event()
+    parent = getattr(args, "parent_pid", None)
+    if parent is not None:
+        def watch_parent():  # reparented (our parent died without stopping us): stop like on SIGTERM
+            while not stop.wait(0.5):
+                if os.getppid() != parent:
+                    stop.set()
+                    time.sleep(10.0)  # a recording finishes well within this; a zenoh.open that blocks does not
+                    from geoadapt.process_exit import hard_exit
+
+                    hard_exit(1)
+
+        threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
     previous = {}
     in_main = threading.current_thread() is threading.main_thread()
     if in_main:

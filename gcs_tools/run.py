@@ -152,7 +152,7 @@ def start_recorder(mcap_path, instance, port_base, log_path, timeout=30.0, check
     try:
         proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance", str(instance),
                                  "--port-base", str(port_base), "--connect-timeout", str(timeout),
-                                 "--until-quiet", str(RECORDER_QUIET_S)],
+                                 "--until-quiet", str(RECORDER_QUIET_S), "--parent-pid", str(os.getpid())],
                                 stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                 start_new_session=True)
     finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -269,3 +270,27 @@ def test_plot_functions_on_arrays(tmp_path):
         assert f.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match=r"position: expected shape \(n, 3\)"):
         plot.plot_position(t, x[:, :2], t, x, tmp_path / "bad.png")
+
+
+def test_recorder_stops_with_its_parent(tmp_path):
+    """`gcs record --parent-pid PID` exits by itself when the process that started it dies (a runner killed
+    with SIGKILL must not leave a recorder behind), finishing its file."""
+    out = tmp_path / "orphan.mcap"
+    launcher = (
+        "import os, subprocess, sys\n"
+        f"p = subprocess.Popen([sys.executable, '-m', 'gcs_tools.cli', 'record', {str(out)!r}, '--port-base', "
+        f"'{free_port_base()}', '--parent-pid', str(os.getpid())], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+        "print(p.pid, flush=True)\n"
+    )
+    parent = subprocess.run([sys.executable, "-c", launcher], capture_output=True, text=True, timeout=30)
+    pid = int(parent.stdout.split()[0])
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        pytest.fail("the orphaned recorder did not stop")
