@@ -4,8 +4,14 @@ Like PX4 SITL (`mavlink start -u 14580 -o 14540`), the fcu binds a local port an
 (127.0.0.1:14540 + N for MAVSDK, 127.0.0.1:14550 + N for QGroundControl) without waiting to be
 spoken to, and also answers every address that talks to it. Each link has its own codec (sequence
 numbers, signing state, reject counters) and its own stream schedule on the vehicle clock.
+
+Input is read in small batches under a time budget per :meth:`GcsPort.receive` call, so a flood of
+datagrams (a fuzzer, a misbehaving GCS) costs the control loop at most ~RECEIVE_BUDGET_S per link and
+call; whatever is left waits in the socket for the next call (the loop calls again between steps).
 """
 from __future__ import annotations
+
+import time
 
 from geoadapt.mavlink_codec import MavCodec, load_key_and_timestamp
 from geoadapt.udp import UdpEndpoint
@@ -13,6 +19,10 @@ from geoadapt.udp import UdpEndpoint
 from .streams import StreamSchedule
 
 MAX_DATAGRAM_BYTES = 1400  # below a 1500 B Ethernet MTU, so a remote GCS never sees IP fragments
+# Measured under fuzz: a datagram costs 5-60 us (a valid frame is decoded by pymavlink, ~25 us, then
+# handled); draining 64 per call let a flood add 2 ms (median, p99 5-8 ms) to every control step.
+RECEIVE_BUDGET_S = 0.0003
+RECEIVE_BATCH = 4
 
 
 class GcsPort:
@@ -35,12 +45,19 @@ class GcsPort:
         return self.ep.fileno()
 
     def receive(self):
-        """All messages that arrived, as (msg, addr); malformed input is counted by the codec and dropped."""
+        """Messages that arrived, as (msg, addr), read until RECEIVE_BUDGET_S is spent (at least one batch of
+        RECEIVE_BATCH datagrams, every datagram read is decoded); malformed input is counted and dropped."""
         out = []
-        for data, addr in self.ep.recv_all():
-            for msg in self.codec.decode_datagram(data):
-                out.append((msg, addr))
-        return out
+        clock = time.perf_counter
+        end = clock() + RECEIVE_BUDGET_S
+        recv_all, decode = self.ep.recv_all, self.codec.decode_datagram
+        while True:
+            batch = recv_all(RECEIVE_BATCH)
+            for data, addr in batch:
+                for msg in decode(data):
+                    out.append((msg, addr))
+            if len(batch) < RECEIVE_BATCH or clock() >= end:
+                return out
 
     def send(self, msg) -> None:
         self.ep.send(self.codec.encode(msg))

@@ -5,6 +5,11 @@ address and answers with ODOMETRY (world NED position/velocity, w-x-y-z body FRD
 FRD body rates, ``time_usec`` = sim time). Each control step answers one state with
 HIL_ACTUATOR_CONTROLS carrying that state's ``time_usec``. A state re-sent by the plant (same stamp,
 after a lost answer) gets the cached answer again, so the controller never steps twice for one state.
+
+Bad input is counted by reason in ``codec.rejects`` (the codec's reasons plus ``foreign_address``: a
+datagram from any address but the plant's, dropped unparsed; ``odometry_frame``: a valid ODOMETRY in
+frames other than LOCAL_NED/LOCAL_NED; ``implausible_state``: a CRC-valid, finite ODOMETRY no vehicle can
+be in, see :func:`plausible_state`). None of them reaches the controller.
 """
 from __future__ import annotations
 
@@ -18,6 +23,26 @@ from geoadapt.plant_link import decode_odometry, encode_actuators
 from geoadapt.udp import UdpEndpoint
 
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+# Bounds of a state the controller will accept (a CRC-valid ODOMETRY with 1e38 m in it is bad input, not
+# a flight): far beyond anything simulated, well inside what keeps the control law's arithmetic finite.
+MAX_POSITION_M = 1e6
+MAX_VELOCITY_M_S = 1e4
+MAX_RATE_RAD_S = 1e4
+QUAT_NORM2_TOL = 0.01  # |q|^2 of a float32 unit quaternion is 1 within ~1e-7
+
+
+def plausible_state(x, q, v, w) -> bool:
+    """True if the (finite) state could be a vehicle's: world-NED position ``x`` [m] and velocity ``v``
+    [m/s], w-x-y-z quaternion ``q`` (body FRD -> NED) of unit norm, body FRD rates ``w`` [rad/s]."""
+    px, py, pz = x
+    vx, vy, vz = v
+    p, qq, r = w
+    qw, qx, qy, qz = q
+    return (abs(px) <= MAX_POSITION_M and abs(py) <= MAX_POSITION_M and abs(pz) <= MAX_POSITION_M
+            and abs(vx) <= MAX_VELOCITY_M_S and abs(vy) <= MAX_VELOCITY_M_S and abs(vz) <= MAX_VELOCITY_M_S
+            and abs(p) <= MAX_RATE_RAD_S and abs(qq) <= MAX_RATE_RAD_S and abs(r) <= MAX_RATE_RAD_S
+            and abs(qw * qw + qx * qx + qy * qy + qz * qz - 1.0) <= QUAT_NORM2_TOL)
 
 
 class PlantState(NamedTuple):
@@ -58,6 +83,7 @@ class PlantPort:
         for data, addr in self.ep.recv_all():
             if addr[:2] != self.plant_addr:  # only our plant may feed the controller
                 self.foreign += 1
+                self.codec.rejects["foreign_address"] += 1
                 continue
             got = decode_odometry(data)
             if got is None:
@@ -66,6 +92,10 @@ class PlantPort:
                         self.plant_heartbeats += 1
                     elif msg.get_msgId() == mav.MAVLINK_MSG_ID_ODOMETRY:
                         self.codec.rejects["odometry_frame"] += 1  # valid MAVLink but not our frames
+                continue
+            if not plausible_state(got[4], got[5], got[6], got[7]):
+                self.codec.rejects["implausible_state"] += 1
+                self.codec.last_reject = f"implausible_state: ODOMETRY t={got[3]} us x={got[4]} q={got[5]}"
                 continue
             t_usec = got[3]
             if self.last_t_usec is not None:
