@@ -647,6 +647,7 @@ class FcuApp:
         return (f"fcu instance {self.instance} exiting: steps={self.stats.steps} t={self.vehicle_t:.3f} s "
                 f"overruns={self.stats.overruns} mean_compute_us={1e6 * self.stats.sum_compute_s / max(1, self.stats.steps):.1f} "
                 f"max_compute_us={1e6 * self.stats.max_compute_s:.0f} plant_duplicates={self.plant.duplicates} "
+                f"plant_reordered={self.plant.reordered} "
                 f"plant_restarts={self.plant.restarts} safe_commands={self.safe_sends} rejects={rej}")
 
     def close(self) -> None:

@@ -23,6 +23,9 @@ from geoadapt.plant_link import decode_odometry, encode_actuators
 from geoadapt.udp import UdpEndpoint
 
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
+# Free-running: a state up to this much older than the newest one is a datagram that a newer one overtook
+# (link jitter), not a plant restart. Lockstep has one state in flight, so any step back there is a restart.
+REORDER_WINDOW_US = 200_000
 
 # Bounds of a state the controller will accept (a CRC-valid ODOMETRY with 1e38 m in it is bad input, not
 # a flight): far beyond anything simulated, well inside what keeps the control law's arithmetic finite.
@@ -66,6 +69,7 @@ class PlantPort:
         self.states = 0
         self.duplicates = 0
         self.restarts = 0
+        self.reordered = 0
         self.foreign = 0
         self.plant_heartbeats = 0
 
@@ -105,6 +109,9 @@ class PlantPort:
                         self.ep.send(self._answer[1])  # our answer was lost: repeat it
                     continue
                 if t_usec < self.last_t_usec:
+                    if not self.lockstep and self.last_t_usec - t_usec <= REORDER_WINDOW_US:
+                        self.reordered += 1  # overtaken by a newer state on a jittery link: stale, drop it
+                        continue
                     self.restarts += 1  # plant restarted: its clock began again
             newest = PlantState(t_usec, got[4], got[5], got[6], got[7])
             self.last_t_usec = t_usec
