@@ -145,33 +145,33 @@ def flight_log_from_recording(path, instance, t0, duration) -> FlightLog:
 RECORDER_QUIET_S = 15.0  # a recorder whose daemons are gone stops by itself, even if nobody is left to stop it
 
 
-def start_recorder(mcap_path, instance, port_base, log_path, timeout=30.0, check=None) -> subprocess.Popen:
+def launch_recorder(mcap_path, instance, port_base, log_path, timeout=30.0) -> subprocess.Popen:
     """`gcs record` as its own process (its own GIL: the offboard client in this process must never wait
-    behind the recorder's ~20 000 samples/s), started and subscribed before this returns."""
+    behind the recorder's ~20 000 samples/s). It connects once the fcu's router is up: launch it first, so its
+    start-up overlaps the daemons' instead of running while the plant already steps the clamped vehicle."""
     fh = open(log_path, "w")  # noqa: SIM115 - handed to the child
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance", str(instance),
-                                 "--port-base", str(port_base), "--connect-timeout", str(timeout),
+        return subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance",
+                                 str(instance), "--port-base", str(port_base), "--connect-timeout", str(timeout),
                                  "--until-quiet", str(RECORDER_QUIET_S), "--parent-pid", str(os.getpid())],
                                 stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                 start_new_session=True)
     finally:
         fh.close()
+
+
+def wait_recorder(proc, log_path, timeout=30.0, check=None) -> None:
+    """Until the recorder says it is subscribed (from then on nothing published is missed)."""
     end = time.monotonic() + timeout
     while True:
         with open(log_path) as f:
             if "gcs record: subscribed" in f.read():
-                return proc
+                return
         if proc.poll() is not None or time.monotonic() > end:
-            stop_recorder(proc)
             with open(log_path) as f:
                 raise ChildDied(f"recorder exited with code {proc.returncode}:\n{f.read()[-2000:]}")
         if check is not None:
-            try:
-                check()
-            except BaseException:
-                stop_recorder(proc)
-                raise
+            check()
         time.sleep(0.05)
 
 
@@ -195,14 +195,20 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
 
     mcap_path = os.path.join(out_dir, f"{name}.mcap")
     duration = cfg["scenario.duration_s"]
-    kids = Children(scenario.path, name, instance, overrides, os.path.join(out_dir, "logs"))
-    rec = None
+    log_dir = os.path.join(out_dir, "logs")
+    os.makedirs(log_dir, exist_ok=True)
+    rec_log = os.path.join(log_dir, f"{name}-record.log")
+    wall0 = time.monotonic()
+    rec = launch_recorder(mcap_path, instance, cfg["link.zenoh_port_base"], rec_log)
     client = None
     ok = False
-    wall0 = time.monotonic()
     try:
-        rec = start_recorder(mcap_path, instance, cfg["link.zenoh_port_base"],
-                             os.path.join(out_dir, "logs", f"{name}-record.log"), check=kids.check)
+        kids = Children(scenario.path, name, instance, overrides, log_dir)
+    except BaseException:
+        stop_recorder(rec, timeout=3.0)
+        raise
+    try:
+        wait_recorder(rec, rec_log, check=kids.check)
         client = OffboardClient(offboard_url(instance))
         end = time.monotonic() + 30
         while client.target_system is None or client.vehicle_ms == 0:  # fcu up and the plant feeding it
@@ -233,7 +239,7 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
         if client is not None:
             client.close()
         # after a failure the recording is lost anyway: do not wait long for a recorder that never connected
-        rec_code = stop_recorder(rec, timeout=20.0 if ok else 3.0) if rec is not None else 0
+        rec_code = stop_recorder(rec, timeout=20.0 if ok else 3.0)
         codes = kids.stop()
     wall = time.monotonic() - wall0
     if rec_code != 0:
