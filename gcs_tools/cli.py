@@ -51,11 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def console_main() -> None:
+def console_main(argv: list[str] | None = None) -> None:
     """The `gcs` console script: like `main`, but a process that used Zenoh leaves without interpreter
     finalisation (geoadapt/process_exit.py: it can abort there with "FATAL: exception not rethrown", which
     would turn a finished `gcs record` into exit 134). Every tool closes its sessions before returning."""
-    code = main()
+    code = main(argv)
     if "zenoh" in sys.modules:
         from geoadapt.process_exit import hard_exit
 

@@ -192,7 +192,9 @@ def test_free_running_state_loss_level_slow_descent_then_hold():
           f"descended {z[-1] - z[0]:.3f} m in {during[-1][0] - during[0][0]:.2f} s, vz {vz[0]:.3f} -> {vz[-1]:.3f} "
           f"m/s, max tilt {max(tilt):.2f} deg; restored at z={z_back:.3f}, 4 s later z={z_end:.3f} vz={vz_end:.3f}")
 
-    assert 0.5 <= detect <= 0.5 + 0.4  # state_timeout_s of wall time, plus the loop and delivery
+    # state_timeout_s of wall time after the last state, which the relay let through up to one plant period
+    # (2 ms) and its own latency before the cut: not earlier than that, and not much later
+    assert 0.5 - 0.01 <= detect <= 0.5 + 0.4
     assert c.text_at(AIR_TEXT, after=t_cut) is not None  # armed in the air: it says what it does
     crit = [b for b in c.beats if t_lost < b[0] < t_back]
     assert crit and all(b[1] == 5 and b[2] for b in crit)  # MAV_STATE_CRITICAL, still armed
@@ -246,7 +248,7 @@ def test_lockstep_frozen_plant_time_stands_still_and_resumes():
     stale = json.loads(plant_log.rsplit(" stats ", 1)[1].splitlines()[0])["stale_commands"]
     print(f"\nlockstep: loss detected {detect:.3f} s after SIGSTOP; vehicle clock {t_vehicle:.3f} -> {frozen_t:.3f} s "
           f"while frozen; plant counted {stale} stale commands")
-    assert 0.5 <= detect <= 0.9
+    assert 0.5 - 0.01 <= detect <= 0.9  # the last state left up to a step before SIGSTOP
     assert frozen_t - t_vehicle < 0.2  # the vehicle clock stood still (the plant is the clock)
     assert stale >= 20  # ~50 safe commands a second, none of them the pending state's answer
     assert "state feed restored" in fcu_log and mode == "AUTO.LOITER"  # Hold where it is; OFFBOARD needs a new request
