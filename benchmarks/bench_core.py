@@ -1,16 +1,28 @@
 """Controller step cost (geometric control + Ωd chain + adaptive update + mixer) and the in-process
 seed scenario (60 s at 500 Hz, one variant).
 
-Run: .venv/bin/pytest benchmarks/bench_core.py --benchmark-enable -q
+Run: .venv/bin/pytest benchmarks/bench_core.py --benchmark-enable -q -p no:cacheprovider
+
+The single-step benchmarks reset the adaptive law before every round: stepping the same state tens of
+thousands of times with adaptation on integrates a constant B and drives Σ̂ into its eigenvalue bounds,
+after which every step also pays the (rare in flight) eigendecomposition that clips it.
+The `..._seed_steps` benchmarks run 500 consecutive recorded inputs of the seed flight (1 s at 500 Hz)
+through a fresh controller, so their time per call / 500 is the per-step cost along a real trajectory.
+Frames: NED world, FRD body, quaternions w-x-y-z, SI units.
 """
 from __future__ import annotations
+
+import pytest
 
 from fcu.core.controller import AdaptiveGeometricController
 from fcu.core.reference import reference_from_config
 from gcs_tools.simulate import simulate_variant
 from geoadapt.config import load_config
+from plant.core.plant import Plant
 
 SEED = "configs/scenarios/seed_lissajous.toml"
+STATE = ((0.2, 0.9, 0.5), (0.05, -0.02, 0.01), (0.999, 0.01, -0.02, 0.03), (0.02, -0.01, 0.05))
+SEGMENT = 500  # recorded steps per call of the `_seed_steps` benchmarks
 
 
 def _setup(variant):
@@ -18,18 +30,67 @@ def _setup(variant):
     return cfg, AdaptiveGeometricController.from_config(cfg), reference_from_config(cfg)
 
 
-def test_controller_step_adaptive(benchmark):
-    cfg, ctrl, ref = _setup("adaptive")
+def _single_step(benchmark, variant):
+    cfg, ctrl, ref = _setup(variant)
     r = ref.sample(12.3)
-    state = ((0.2, 0.9, 0.5), (0.05, -0.02, 0.01), (0.999, 0.01, -0.02, 0.03), (0.02, -0.01, 0.05))
-    benchmark(ctrl.step, *state, r, 0.002)
+    law = ctrl.law
+
+    def fresh():
+        law.reset()
+        return (*STATE, r, 0.002), {}
+
+    out = benchmark.pedantic(ctrl.step, setup=fresh, rounds=20000, warmup_rounds=200)
+    assert out.finite and law.bounded_steps == 0 and law.rejected_steps == 0
+
+
+def test_controller_step_adaptive(benchmark):
+    _single_step(benchmark, "adaptive")
 
 
 def test_controller_step_fixed(benchmark):
-    cfg, ctrl, ref = _setup("fixed")
-    r = ref.sample(12.3)
-    state = ((0.2, 0.9, 0.5), (0.05, -0.02, 0.01), (0.999, 0.01, -0.02, 0.03), (0.02, -0.01, 0.05))
-    benchmark(ctrl.step, *state, r, 0.002)
+    _single_step(benchmark, "fixed")
+
+
+@pytest.fixture(scope="module")
+def seed_inputs():
+    """SEGMENT consecutive (state, reference) inputs of the adaptive seed flight, from t = 10 s on."""
+    cfg, ctrl, ref = _setup("adaptive")
+    plant = Plant.from_config(cfg)
+    plant.release()
+    dt = 1.0 / cfg["fcu.rate_hz"]
+    rec = []
+    for k in range(5000 + SEGMENT):
+        s, r = plant.measured_state(), ref.sample(k * dt)
+        out = ctrl.step(s.position, s.velocity, s.attitude, s.body_rates, r, dt)
+        if k >= 5000:
+            rec.append((tuple(s), r, out.mix.commands))
+        plant.step(out.mix.commands, dt)
+    return rec, dt
+
+
+def _segment(benchmark, variant, seed_inputs):
+    rec, dt = seed_inputs
+    cfg = load_config(SEED, variant=variant)
+
+    def fresh():
+        return (AdaptiveGeometricController.from_config(cfg).step,), {}
+
+    def run(step):
+        for (x, v, q, w), r, _ in rec:
+            out = step(x, v, q, w, r, dt)
+        return out
+
+    out = benchmark.pedantic(run, setup=fresh, rounds=60, warmup_rounds=2)
+    benchmark.extra_info["steps_per_call"] = len(rec)
+    assert out.finite
+
+
+def test_controller_500_seed_steps_adaptive(benchmark, seed_inputs):
+    _segment(benchmark, "adaptive", seed_inputs)
+
+
+def test_controller_500_seed_steps_fixed(benchmark, seed_inputs):
+    _segment(benchmark, "fixed", seed_inputs)
 
 
 def test_reference_sample(benchmark):
@@ -39,5 +100,11 @@ def test_reference_sample(benchmark):
 
 def test_seed_scenario_in_process(benchmark):
     cfg = load_config(SEED, variant="adaptive")
+    log, stats = benchmark.pedantic(simulate_variant, args=(cfg,), rounds=3, iterations=1)
+    assert stats["steps"] == 30000
+
+
+def test_seed_scenario_in_process_fixed(benchmark):
+    cfg = load_config(SEED, variant="fixed")
     log, stats = benchmark.pedantic(simulate_variant, args=(cfg,), rounds=3, iterations=1)
     assert stats["steps"] == 30000

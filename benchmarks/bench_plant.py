@@ -50,3 +50,14 @@ def test_plant_step_500hz_4_substeps(benchmark):
 def test_measured_state_with_noise(benchmark):
     p = _plant(noise=StateNoise(1, 0.01, 0.01, 0.002, 0.01))
     benchmark(p.measured_state)
+
+
+def test_plant_step_seed_vehicle_hover(benchmark):
+    """The seed scenario's plant (configs/scenarios/seed_lissajous.toml: 4 kg, ideal rotors) near hover."""
+    from geoadapt.config import load_config
+
+    p = Plant.from_config(load_config("configs/scenarios/seed_lissajous.toml", variant="adaptive"))
+    p.release()
+    c = _cmds(p)
+    benchmark(p.step, c, 0.002)
+    assert all(math.isfinite(x) for part in p.state for x in part)

@@ -27,12 +27,23 @@ from .progress import Progress
 LOG_RATE_HZ = 100.0  # samples kept for figures and summaries; the loop itself runs at fcu.rate_hz
 
 
-def _min_eig(law) -> float:
-    return float(min(law.m_hat, np.linalg.eigvalsh(np.array(law.Sigma_hat))[0]))
+def _min_eig_series(m_hat, Sigma_hat) -> np.ndarray:
+    """min(m̂, λmin(Σ̂)) per logged sample = the smallest eigenvalue of P̂ = [[Σ̂, 0], [0, m̂]].
+
+    One stacked eigvalsh runs the same LAPACK routine per 3x3 as one call per sample would, so each value is
+    the per-sample one (tests/test_simulate.py compares the logs bit for bit with a per-sample loop).
+    """
+    if len(m_hat) == 0:
+        return np.empty(0)
+    return np.minimum(np.asarray(m_hat, dtype=float), np.linalg.eigvalsh(np.array(Sigma_hat, dtype=float))[:, 0])
 
 
 def simulate_variant(cfg, progress: Progress | None = None) -> tuple[FlightLog, dict]:
-    """Run one variant; returns the flight log and its run statistics (sim/wall time, steps)."""
+    """Run one variant; returns the flight log and its run statistics (sim/wall time, steps).
+
+    Frames: NED/FRD, SI, quaternions w-x-y-z (body FRD -> world NED). The log holds one sample every
+    fcu.rate_hz / LOG_RATE_HZ steps; every step of the loop is simulated at fcu.rate_hz.
+    """
     plant = Plant.from_config(cfg)
     plant.release()  # in process there is no arming: the run starts at t = 0
     ctrl = AdaptiveGeometricController.from_config(cfg)
@@ -41,14 +52,14 @@ def simulate_variant(cfg, progress: Progress | None = None) -> tuple[FlightLog, 
     dt = 1.0 / rate
     steps = int(round(cfg["scenario.duration_s"] * rate))
     every = max(1, int(round(rate / LOG_RATE_HZ)))
-    n_log = steps // every + 1
-    t_log = np.empty(n_log)
-    x_log, xd_log, eR_log = np.empty((n_log, 3)), np.empty((n_log, 3)), np.empty((n_log, 3))
-    m_log, J_log = np.empty(n_log), np.empty((n_log, 6))
-    mt_log, Jt_log, eig_log = np.empty(n_log), np.empty((n_log, 6)), np.empty(n_log)
+    progress_every = 500  # steps between progress redraws (1 s of simulated time at 500 Hz)
+    # The loop appends plain floats/tuples to lists and the arrays are built once at the end: a numpy
+    # row write per logged field costs about a microsecond, and P̂'s eigenvalues are computed in one call.
+    t_l, x_l, xd_l, eR_l, m_l, J_l, mt_l, Jt_l, S_l = [], [], [], [], [], [], [], [], []
+    t_a, x_a, xd_a, eR_a, m_a, J_a = t_l.append, x_l.append, xd_l.append, eR_l.append, m_l.append, J_l.append
+    mt_a, Jt_a, S_a = mt_l.append, Jt_l.append, S_l.append
     sat = 0
     law = ctrl.law
-    k_log = 0
     wall0 = time.perf_counter()
     step = ctrl.step
     sample = ref.sample
@@ -58,36 +69,42 @@ def simulate_variant(cfg, progress: Progress | None = None) -> tuple[FlightLog, 
         t = k * dt
         s = measure()
         r = sample(t)
-        if k % every == 0:
-            truth = plant.state
-            t_log[k_log] = t
-            x_log[k_log] = truth.position
-            xd_log[k_log] = r.x
-            m_log[k_log] = law.m_hat
-            J_log[k_log] = J_bar(law.J_hat)
-            mt_log[k_log] = plant.mass
-            Jt_log[k_log] = J_bar(plant.inertia)
-            eig_log[k_log] = _min_eig(law)
+        logged = k % every == 0
+        if logged:
+            params = plant.params
+            t_a(t)
+            x_a(plant.state.position)
+            xd_a(r.x)
+            m_a(law.m_hat)
+            J_a(J_bar(law.J_hat))
+            mt_a(params.mass)
+            Jt_a(J_bar(params.inertia))
+            S_a(law.Sigma_hat)
         if k == steps:
             break
         out = step(s.position, s.velocity, s.attitude, s.body_rates, r, dt)
-        if k % every == 0:
-            eR_log[k_log] = out.tracking.e_R
-            k_log += 1
-        sat += out.mix.saturated
-        pstep(out.mix.commands, dt)
-        if progress is not None and k % 500 == 0:
+        if logged:
+            eR_a(out.tracking.e_R)
+        mix = out.mix
+        sat += mix.saturated
+        pstep(mix.commands, dt)
+        if progress is not None and k % progress_every == 0:
             progress.update(t)
     if steps % every == 0:  # the final state was logged at k == steps but had no control step: reuse e_R
-        eR_log[k_log] = eR_log[k_log - 1] if k_log else 0.0
-        k_log += 1
-    wall = time.perf_counter() - wall0
-    log = FlightLog(t_log[:k_log], x_log[:k_log], xd_log[:k_log], eR_log[:k_log], m_log[:k_log], J_log[:k_log],
-                    mt_log[:k_log], Jt_log[:k_log], eig_log[:k_log])
+        eR_a(eR_l[-1] if eR_l else (0.0, 0.0, 0.0))
+    log = FlightLog(np.array(t_l, dtype=float), _rows(x_l, 3), _rows(xd_l, 3), _rows(eR_l, 3),
+                    np.array(m_l, dtype=float), _rows(J_l, 6), np.array(mt_l, dtype=float), _rows(Jt_l, 6),
+                    _min_eig_series(m_l, S_l))
+    wall = time.perf_counter() - wall0  # includes building the log, as the per-sample writes were included
     stats = {"sim_time_s": steps * dt, "wall_time_s": wall, "steps": steps,
              "real_time_factor": steps * dt / wall if wall > 0 else math.inf,
              "saturated_steps": int(sat), "rejected_adaptation_steps": law.rejected_steps}
     return log, stats
+
+
+def _rows(values, width: int) -> np.ndarray:
+    """(N, width) float array from a list of N tuples (also for N = 0)."""
+    return np.array(values, dtype=float).reshape(len(values), width)
 
 
 def run_scenario(path, overrides=(), plot_dir=None, quiet=False) -> dict:

@@ -112,3 +112,66 @@ def test_log_has_no_uninitialised_row_when_duration_is_not_a_multiple_of_the_log
     assert stats["steps"] == 252 or stats["steps"] == 251
     assert np.all(np.isfinite(log.x)) and np.all(np.abs(log.x) < 10)
     assert np.all(np.diff(log.t) > 0)
+
+
+def _straightforward_log(cfg):
+    """The in-process loop written plainly: every logged field stored per sample and P̂'s smallest
+    eigenvalue taken per sample, as `simulate_variant` did before its loop was made cheaper (issue 8)."""
+    from fcu.core.inertia import J_bar
+
+    plant = Plant.from_config(cfg)
+    plant.release()
+    ctrl = AdaptiveGeometricController.from_config(cfg)
+    ref = reference_from_config(cfg)
+    law = ctrl.law
+    rate = cfg["fcu.rate_hz"]
+    dt = 1.0 / rate
+    steps = int(round(cfg["scenario.duration_s"] * rate))
+    every = max(1, int(round(rate / 100.0)))
+    rows, eR, sat = [], [], 0
+    for k in range(steps + 1):
+        t = k * dt
+        s = plant.measured_state()
+        r = ref.sample(t)
+        if k % every == 0:
+            rows.append([t, *plant.state.position, *r.x, law.m_hat, *J_bar(law.J_hat), plant.mass,
+                         *J_bar(plant.inertia), min(law.m_hat, np.linalg.eigvalsh(np.array(law.Sigma_hat))[0])])
+        if k == steps:
+            break
+        out = ctrl.step(s.position, s.velocity, s.attitude, s.body_rates, r, dt)
+        if k % every == 0:
+            eR.append(out.tracking.e_R)
+        sat += out.mix.saturated
+        plant.step(out.mix.commands, dt)
+    if steps % every == 0:
+        eR.append(eR[-1] if eR else (0.0, 0.0, 0.0))
+    a = np.array(rows)
+    return {"t": a[:, 0], "x": a[:, 1:4], "xd": a[:, 4:7], "m_hat": a[:, 7], "J_hat": a[:, 8:14],
+            "m_true": a[:, 14], "J_true": a[:, 15:21], "min_eig_P_hat": a[:, 21], "eR": np.array(eR)}, sat
+
+
+@pytest.mark.parametrize("scenario, overrides, variant", [
+    (SEED, ["scenario.duration_s=3"], "adaptive"),
+    (SEED, ["scenario.duration_s=3"], "fixed"),
+    (SEED, ["scenario.duration_s=2.013", "plant.noise.enabled=true", "plant.noise.position_std=0.01",
+            "plant.noise.attitude_std=0.01", "plant.noise.rate_std=0.02", "vehicle.rotor.time_constant_s=0.02",
+            "plant.integrator_substeps=2"], "adaptive"),
+    (SEED, ["scenario.duration_s=1", "vehicle.rotor.max_thrust=10.5"], "adaptive"),  # saturating mixer
+    ("configs/scenarios/payload_pickup.toml", ["scenario.duration_s=20.5"], "adaptive"),  # mass changes at 20 s
+    (SEED, ["scenario.duration_s=0.002"], "adaptive"),  # one step: the final state is not on the log grid
+    (SEED, ["scenario.duration_s=0.01"], "fixed"),  # five steps: it is, and reuses the last e_R
+])
+def test_simulate_variant_log_is_bit_identical_to_the_straightforward_loop(scenario, overrides, variant):
+    from gcs_tools.simulate import simulate_variant
+    cfg = load_config(scenario, overrides, variant=variant)
+    log, stats = simulate_variant(cfg)
+    want, sat = _straightforward_log(cfg)
+    for name, expected in want.items():
+        got = getattr(log, name)
+        assert got.shape == expected.shape, name
+        assert np.array_equal(got, expected), name  # exact: same floats, not merely close
+    assert stats["saturated_steps"] == sat
+    if "vehicle.rotor.max_thrust=10.5" in overrides:
+        assert sat > 0  # the case really exercises saturation
+    if "payload" in scenario:
+        assert len(set(log.m_true.tolist())) > 1  # the case really logs a mass change

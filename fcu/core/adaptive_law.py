@@ -100,15 +100,44 @@ def _sym_mul(A, B):
 
 def retraction_step_sigma(S, G, dt):
     """Σ⁺ = Σ - Δt ΣGΣ + ½Δt² ΣGΣGΣ, symmetrised: PD for any symmetric G and Δt (see module doc)."""
-    SG = _sym_mul(S, G)
-    X = _sym_mul(SG, S)           # Σ G Σ
-    X2 = _sym_mul(SG, X)          # Σ G Σ G Σ
+    # Hot path (every adaptive step): the three products of _sym_mul (SG = ΣG, X = SG Σ = ΣGΣ,
+    # X2 = SG X = ΣGΣGΣ) written out on scalars, each entry summed in _sym_mul's order, and
+    # out_ij = S_ij - h X_ij + h2 X2_ij: the same expressions as the batch mirror, bit for bit.
+    (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = S
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = G
+    m00 = s00 * g00 + s01 * g10 + s02 * g20
+    m01 = s00 * g01 + s01 * g11 + s02 * g21
+    m02 = s00 * g02 + s01 * g12 + s02 * g22
+    m10 = s10 * g00 + s11 * g10 + s12 * g20
+    m11 = s10 * g01 + s11 * g11 + s12 * g21
+    m12 = s10 * g02 + s11 * g12 + s12 * g22
+    m20 = s20 * g00 + s21 * g10 + s22 * g20
+    m21 = s20 * g01 + s21 * g11 + s22 * g21
+    m22 = s20 * g02 + s21 * g12 + s22 * g22
+    x00 = m00 * s00 + m01 * s10 + m02 * s20
+    x01 = m00 * s01 + m01 * s11 + m02 * s21
+    x02 = m00 * s02 + m01 * s12 + m02 * s22
+    x10 = m10 * s00 + m11 * s10 + m12 * s20
+    x11 = m10 * s01 + m11 * s11 + m12 * s21
+    x12 = m10 * s02 + m11 * s12 + m12 * s22
+    x20 = m20 * s00 + m21 * s10 + m22 * s20
+    x21 = m20 * s01 + m21 * s11 + m22 * s21
+    x22 = m20 * s02 + m21 * s12 + m22 * s22
+    y00 = m00 * x00 + m01 * x10 + m02 * x20
+    y01 = m00 * x01 + m01 * x11 + m02 * x21
+    y02 = m00 * x02 + m01 * x12 + m02 * x22
+    y10 = m10 * x00 + m11 * x10 + m12 * x20
+    y11 = m10 * x01 + m11 * x11 + m12 * x21
+    y12 = m10 * x02 + m11 * x12 + m12 * x22
+    y20 = m20 * x00 + m21 * x10 + m22 * x20
+    y21 = m20 * x01 + m21 * x11 + m22 * x21
+    y22 = m20 * x02 + m21 * x12 + m22 * x22
     h, h2 = dt, 0.5 * dt * dt
-    out = [[S[i][j] - h * X[i][j] + h2 * X2[i][j] for j in range(3)] for i in range(3)]
-    o01 = 0.5 * (out[0][1] + out[1][0])
-    o02 = 0.5 * (out[0][2] + out[2][0])
-    o12 = 0.5 * (out[1][2] + out[2][1])
-    return ((out[0][0], o01, o02), (o01, out[1][1], o12), (o02, o12, out[2][2]))
+    o01 = 0.5 * ((s01 - h * x01 + h2 * y01) + (s10 - h * x10 + h2 * y10))
+    o02 = 0.5 * ((s02 - h * x02 + h2 * y02) + (s20 - h * x20 + h2 * y20))
+    o12 = 0.5 * ((s12 - h * x12 + h2 * y12) + (s21 - h * x21 + h2 * y21))
+    return ((s00 - h * x00 + h2 * y00, o01, o02), (o01, s11 - h * x11 + h2 * y11, o12),
+            (o02, o12, s22 - h * x22 + h2 * y22))
 
 
 def is_pd3(S) -> bool:
@@ -177,7 +206,8 @@ class NaturalAdaptiveLaw:
         if not gains.enabled or dt <= 0.0:
             return
         gJ, gm, lam = gains.gamma_inertia, gains.gamma_mass, gains.leakage
-        G = tuple(tuple(gJ * B3[i][j] for j in range(3)) for i in range(3))
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B3
+        G = ((gJ * b00, gJ * b01, gJ * b02), (gJ * b10, gJ * b11, gJ * b12), (gJ * b20, gJ * b21, gJ * b22))
         g44 = gm * B44
         if lam > 0.0:
             Si = np.linalg.inv(np.array(self.Sigma_hat))

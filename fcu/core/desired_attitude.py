@@ -15,6 +15,7 @@ b3c ∥ b1d falls back to a heading perpendicular to b3c; both are flagged and t
 from __future__ import annotations
 
 import math
+from math import sqrt
 
 # Below these norms the direction is considered undefined. |A| is a force (N); |b3 x b1| is unitless.
 A_NORM_MIN = 1e-6
@@ -23,20 +24,25 @@ CROSS_NORM_MIN = 1e-6
 
 def unit_vector_derivatives(q, q_dot, q_ddot):
     """u = q/|q| and its first two time derivatives, from q, q̇, q̈ (3-tuples)."""
-    n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
-    n = math.sqrt(n2)
+    # Unrolled on scalars (no generator): hot path, two calls per control step. The expressions are the
+    # ones the batch mirror (fcu.core.batch) evaluates, in the same order, so both agree bit for bit.
+    q0, q1, q2 = q
+    d0, d1, d2 = q_dot
+    s0, s1, s2 = q_ddot
+    n2 = q0 * q0 + q1 * q1 + q2 * q2
+    n = sqrt(n2)
     inv_n = 1.0 / n
     inv_n3 = inv_n / n2
-    qqd = q[0] * q_dot[0] + q[1] * q_dot[1] + q[2] * q_dot[2]
-    qdqd = q_dot[0] * q_dot[0] + q_dot[1] * q_dot[1] + q_dot[2] * q_dot[2]
-    qqdd = q[0] * q_ddot[0] + q[1] * q_ddot[1] + q[2] * q_ddot[2]
-    u = (q[0] * inv_n, q[1] * inv_n, q[2] * inv_n)
+    qqd = q0 * d0 + q1 * d1 + q2 * d2
+    qdqd = d0 * d0 + d1 * d1 + d2 * d2
+    qqdd = q0 * s0 + q1 * s1 + q2 * s2
     c1 = qqd * inv_n3
-    u_dot = (q_dot[0] * inv_n - q[0] * c1, q_dot[1] * inv_n - q[1] * c1, q_dot[2] * inv_n - q[2] * c1)
     # d/dt [q̇/n - q (q·q̇)/n³] = q̈/n - 2 q̇ (q·q̇)/n³ - q (q̇·q̇ + q·q̈)/n³ + 3 q (q·q̇)²/n⁵
     c2 = (qdqd + qqdd) * inv_n3 - 3.0 * qqd * qqd * inv_n3 / n2
-    u_ddot = tuple(q_ddot[i] * inv_n - 2.0 * q_dot[i] * c1 - q[i] * c2 for i in range(3))
-    return u, u_dot, u_ddot
+    return ((q0 * inv_n, q1 * inv_n, q2 * inv_n),
+            (d0 * inv_n - q0 * c1, d1 * inv_n - q1 * c1, d2 * inv_n - q2 * c1),
+            (s0 * inv_n - 2.0 * d0 * c1 - q0 * c2, s1 * inv_n - 2.0 * d1 * c1 - q1 * c2,
+             s2 * inv_n - 2.0 * d2 * c1 - q2 * c2))
 
 
 def _cross(a, b):
@@ -56,26 +62,34 @@ def desired_attitude(A, A_dot, A_ddot, b1d, b1d_dot, b1d_ddot, fallback_b3=(0.0,
     Returns ``(Rd, Omega_d, Omega_d_dot, degenerate)``: Rd as a tuple of rows, Ωd and Ω̇d body-frame
     3-tuples (rad/s, rad/s²), and ``degenerate`` = 0 (regular), 1 (|A| too small) or 2 (b3c ∥ b1d).
     """
+    # Hot path (every control tick): cross and dot products are written out on scalars rather than
+    # called, each exactly as _cross/_dot evaluate them, so results match the batch mirror bit for bit.
     degenerate = 0
-    nA = math.sqrt(A[0] * A[0] + A[1] * A[1] + A[2] * A[2])
+    A0, A1, A2 = A
+    nA = sqrt(A0 * A0 + A1 * A1 + A2 * A2)
     if nA > A_NORM_MIN:
         b3, b3_dot, b3_ddot = unit_vector_derivatives(
-            (-A[0], -A[1], -A[2]), (-A_dot[0], -A_dot[1], -A_dot[2]), (-A_ddot[0], -A_ddot[1], -A_ddot[2]))
+            (-A0, -A1, -A2), (-A_dot[0], -A_dot[1], -A_dot[2]), (-A_ddot[0], -A_ddot[1], -A_ddot[2]))
     else:
         degenerate = 1
         b3, b3_dot, b3_ddot = fallback_b3, ZERO3, ZERO3
-
-    C = _cross(b3, b1d)
-    nC = math.sqrt(C[0] * C[0] + C[1] * C[1] + C[2] * C[2])
+    p0, p1, p2 = b3
+    h0, h1, h2 = b1d
+    C0, C1, C2 = p1 * h2 - p2 * h1, p2 * h0 - p0 * h2, p0 * h1 - p1 * h0  # b3 × b1d
+    nC = sqrt(C0 * C0 + C1 * C1 + C2 * C2)
     if nC > CROSS_NORM_MIN:
-        b3d_x_b1d = _cross(b3_dot, b1d)
-        b3_x_b1dd = _cross(b3, b1d_dot)
-        C_dot = (b3d_x_b1d[0] + b3_x_b1dd[0], b3d_x_b1d[1] + b3_x_b1dd[1], b3d_x_b1d[2] + b3_x_b1dd[2])
-        t1 = _cross(b3_ddot, b1d)
-        t2 = _cross(b3_dot, b1d_dot)
-        t3 = _cross(b3, b1d_ddot)
-        C_ddot = (t1[0] + 2.0 * t2[0] + t3[0], t1[1] + 2.0 * t2[1] + t3[1], t1[2] + 2.0 * t2[2] + t3[2])
-        b2, b2_dot, b2_ddot = unit_vector_derivatives(C, C_dot, C_ddot)
+        pd0, pd1, pd2 = b3_dot
+        pdd0, pdd1, pdd2 = b3_ddot
+        hd0, hd1, hd2 = b1d_dot
+        hdd0, hdd1, hdd2 = b1d_ddot
+        # Ċ = ḃ3 × b1d + b3 × ḃ1d,  C̈ = b̈3 × b1d + 2 ḃ3 × ḃ1d + b3 × b̈1d
+        C_dot = ((pd1 * h2 - pd2 * h1) + (p1 * hd2 - p2 * hd1),
+                 (pd2 * h0 - pd0 * h2) + (p2 * hd0 - p0 * hd2),
+                 (pd0 * h1 - pd1 * h0) + (p0 * hd1 - p1 * hd0))
+        C_ddot = ((pdd1 * h2 - pdd2 * h1) + 2.0 * (pd1 * hd2 - pd2 * hd1) + (p1 * hdd2 - p2 * hdd1),
+                  (pdd2 * h0 - pdd0 * h2) + 2.0 * (pd2 * hd0 - pd0 * hd2) + (p2 * hdd0 - p0 * hdd2),
+                  (pdd0 * h1 - pdd1 * h0) + 2.0 * (pd0 * hd1 - pd1 * hd0) + (p0 * hdd1 - p1 * hdd0))
+        b2, b2_dot, b2_ddot = unit_vector_derivatives((C0, C1, C2), C_dot, C_ddot)
     else:
         # b1d along the thrust axis: pick any heading perpendicular to b3 (the axis it is least aligned with).
         degenerate = degenerate or 2
@@ -86,27 +100,32 @@ def desired_attitude(A, A_dot, A_ddot, b1d, b1d_dot, b1d_ddot, fallback_b3=(0.0,
         n = math.sqrt(_dot(C, C))
         b2, b2_dot, b2_ddot = (C[0] / n, C[1] / n, C[2] / n), ZERO3, ZERO3
         b3_dot = b3_ddot = ZERO3
+    pd0, pd1, pd2 = b3_dot
+    pdd0, pdd1, pdd2 = b3_ddot
+    r0, r1, r2 = b2
+    rd0, rd1, rd2 = b2_dot
+    rdd0, rdd1, rdd2 = b2_ddot
 
-    b1 = _cross(b2, b3)
-    u1 = _cross(b2_dot, b3)
-    u2 = _cross(b2, b3_dot)
-    b1_dot = (u1[0] + u2[0], u1[1] + u2[1], u1[2] + u2[2])
-    w1 = _cross(b2_ddot, b3)
-    w2 = _cross(b2_dot, b3_dot)
-    w3 = _cross(b2, b3_ddot)
-    b1_ddot = (w1[0] + 2.0 * w2[0] + w3[0], w1[1] + 2.0 * w2[1] + w3[1], w1[2] + 2.0 * w2[2] + w3[2])
+    b10, b11, b12 = r1 * p2 - r2 * p1, r2 * p0 - r0 * p2, r0 * p1 - r1 * p0  # b1 = b2 × b3
+    # ḃ1 = ḃ2 × b3 + b2 × ḃ3,  b̈1 = b̈2 × b3 + 2 ḃ2 × ḃ3 + b2 × b̈3
+    bd0 = (rd1 * p2 - rd2 * p1) + (r1 * pd2 - r2 * pd1)
+    bd1 = (rd2 * p0 - rd0 * p2) + (r2 * pd0 - r0 * pd2)
+    bd2 = (rd0 * p1 - rd1 * p0) + (r0 * pd1 - r1 * pd0)
+    bdd0 = (rdd1 * p2 - rdd2 * p1) + 2.0 * (rd1 * pd2 - rd2 * pd1) + (r1 * pdd2 - r2 * pdd1)
+    bdd1 = (rdd2 * p0 - rdd0 * p2) + 2.0 * (rd2 * pd0 - rd0 * pd2) + (r2 * pdd0 - r0 * pdd2)
+    bdd2 = (rdd0 * p1 - rdd1 * p0) + 2.0 * (rd0 * pd1 - rd1 * pd0) + (r0 * pdd1 - r1 * pdd0)
 
-    Rd = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+    Rd = ((b10, r0, p0), (b11, r1, p1), (b12, r2, p2))
     # (Rdᵀ Ṙd)_ij = b_i · ḃ_j; vee takes the (3,2), (1,3), (2,1) entries, averaged with their skew partners.
     W = (
-        0.5 * (_dot(b3, b2_dot) - _dot(b2, b3_dot)),
-        0.5 * (_dot(b1, b3_dot) - _dot(b3, b1_dot)),
-        0.5 * (_dot(b2, b1_dot) - _dot(b1, b2_dot)),
+        0.5 * ((p0 * rd0 + p1 * rd1 + p2 * rd2) - (r0 * pd0 + r1 * pd1 + r2 * pd2)),
+        0.5 * ((b10 * pd0 + b11 * pd1 + b12 * pd2) - (p0 * bd0 + p1 * bd1 + p2 * bd2)),
+        0.5 * ((r0 * bd0 + r1 * bd1 + r2 * bd2) - (b10 * rd0 + b11 * rd1 + b12 * rd2)),
     )
     # Rdᵀ R̈d - Ω̂² : the off-diagonal entries of Ω̂² = ΩΩᵀ - |Ω|²I are symmetric, so they cancel in the skew part.
     W_dot = (
-        0.5 * (_dot(b3, b2_ddot) - _dot(b2, b3_ddot)),
-        0.5 * (_dot(b1, b3_ddot) - _dot(b3, b1_ddot)),
-        0.5 * (_dot(b2, b1_ddot) - _dot(b1, b2_ddot)),
+        0.5 * ((p0 * rdd0 + p1 * rdd1 + p2 * rdd2) - (r0 * pdd0 + r1 * pdd1 + r2 * pdd2)),
+        0.5 * ((b10 * pdd0 + b11 * pdd1 + b12 * pdd2) - (p0 * bdd0 + p1 * bdd1 + p2 * bdd2)),
+        0.5 * ((r0 * bdd0 + r1 * bdd1 + r2 * bdd2) - (b10 * rdd0 + b11 * rdd1 + b12 * rdd2)),
     )
     return Rd, W, W_dot, degenerate

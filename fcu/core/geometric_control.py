@@ -61,39 +61,47 @@ def geometric_control(x, v, R, Omega, ref, m_hat, J_hat, gains: Gains, g: float)
     # differentiating measurements.
     fm = f / m_hat
     ea = (-fm * b3[0] - ad[0], -fm * b3[1] - ad[1], g - fm * b3[2] - ad[2])
-    A_dot = tuple(-kx * ev[i] - kv * ea[i] + m_hat * jd[i] for i in range(3))
-    A_ddot = tuple(-kx * ea[i] + m_hat * sd[i] for i in range(3))
+    # Written out per component (hot path): the same expressions, in the same order, as the batch mirror.
+    A_dot = (-kx * ev[0] - kv * ea[0] + m_hat * jd[0],
+             -kx * ev[1] - kv * ea[1] + m_hat * jd[1],
+             -kx * ev[2] - kv * ea[2] + m_hat * jd[2])
+    A_ddot = (-kx * ea[0] + m_hat * sd[0], -kx * ea[1] + m_hat * sd[1], -kx * ea[2] + m_hat * sd[2])
     b1d, b1d_dot, b1d_ddot = ref.b1d()
     Rd, Wd, Wd_dot, degenerate = desired_attitude(A, A_dot, A_ddot, b1d, b1d_dot, b1d_ddot, fallback_b3=b3)
 
-    # RtRd = Rᵀ Rd
-    RtRd = tuple(
-        tuple(R[0][i] * Rd[0][j] + R[1][i] * Rd[1][j] + R[2][i] * Rd[2][j] for j in range(3)) for i in range(3))
-    # e_R = ½ (Rdᵀ R - Rᵀ Rd)^∨ = ½ vee(S - Sᵀ)... with S = Rdᵀ R = (Rᵀ Rd)ᵀ, so Rdᵀ R - Rᵀ Rd = RtRdᵀ - RtRd.
-    eR = (0.5 * (RtRd[1][2] - RtRd[2][1]),
-          0.5 * (RtRd[2][0] - RtRd[0][2]),
-          0.5 * (RtRd[0][1] - RtRd[1][0]))
-    RtRdWd = (RtRd[0][0] * Wd[0] + RtRd[0][1] * Wd[1] + RtRd[0][2] * Wd[2],
-              RtRd[1][0] * Wd[0] + RtRd[1][1] * Wd[1] + RtRd[1][2] * Wd[2],
-              RtRd[2][0] * Wd[0] + RtRd[2][1] * Wd[1] + RtRd[2][2] * Wd[2])
-    RtRdWdd = (RtRd[0][0] * Wd_dot[0] + RtRd[0][1] * Wd_dot[1] + RtRd[0][2] * Wd_dot[2],
-               RtRd[1][0] * Wd_dot[0] + RtRd[1][1] * Wd_dot[1] + RtRd[1][2] * Wd_dot[2],
-               RtRd[2][0] * Wd_dot[0] + RtRd[2][1] * Wd_dot[1] + RtRd[2][2] * Wd_dot[2])
-    eW = (Omega[0] - RtRdWd[0], Omega[1] - RtRdWd[1], Omega[2] - RtRdWd[2])
+    # Rᵀ Rd, entry t_ij = R[0][i] Rd[0][j] + R[1][i] Rd[1][j] + R[2][i] Rd[2][j]
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = Rd
+    t00 = r00 * d00 + r10 * d10 + r20 * d20
+    t01 = r00 * d01 + r10 * d11 + r20 * d21
+    t02 = r00 * d02 + r10 * d12 + r20 * d22
+    t10 = r01 * d00 + r11 * d10 + r21 * d20
+    t11 = r01 * d01 + r11 * d11 + r21 * d21
+    t12 = r01 * d02 + r11 * d12 + r21 * d22
+    t20 = r02 * d00 + r12 * d10 + r22 * d20
+    t21 = r02 * d01 + r12 * d11 + r22 * d21
+    t22 = r02 * d02 + r12 * d12 + r22 * d22
+    # e_R = ½ (Rdᵀ R - Rᵀ Rd)^∨, and Rdᵀ R = (Rᵀ Rd)ᵀ, so Rdᵀ R - Rᵀ Rd = (RᵀRd)ᵀ - RᵀRd.
+    eR = (0.5 * (t12 - t21), 0.5 * (t20 - t02), 0.5 * (t01 - t10))
+    W0, W1, W2 = Wd
+    V0, V1, V2 = Wd_dot
+    u0 = t00 * W0 + t01 * W1 + t02 * W2  # Rᵀ Rd Ωd
+    u1 = t10 * W0 + t11 * W1 + t12 * W2
+    u2 = t20 * W0 + t21 * W1 + t22 * W2
+    z0 = t00 * V0 + t01 * V1 + t02 * V2  # Rᵀ Rd Ω̇d
+    z1 = t10 * V0 + t11 * V1 + t12 * V2
+    z2 = t20 * V0 + t21 * V1 + t22 * V2
     w0, w1, w2 = Omega
-    alpha = (w1 * RtRdWd[2] - w2 * RtRdWd[1] - RtRdWdd[0],
-             w2 * RtRdWd[0] - w0 * RtRdWd[2] - RtRdWdd[1],
-             w0 * RtRdWd[1] - w1 * RtRdWd[0] - RtRdWdd[2])
-    J0, J1, J2 = J_hat
-    JW = (J0[0] * w0 + J0[1] * w1 + J0[2] * w2, J1[0] * w0 + J1[1] * w1 + J1[2] * w2,
-          J2[0] * w0 + J2[1] * w1 + J2[2] * w2)
-    Ja = (J0[0] * alpha[0] + J0[1] * alpha[1] + J0[2] * alpha[2],
-          J1[0] * alpha[0] + J1[1] * alpha[1] + J1[2] * alpha[2],
-          J2[0] * alpha[0] + J2[1] * alpha[1] + J2[2] * alpha[2])
-    M = (-kR * eR[0] - kW * eW[0] + (w1 * JW[2] - w2 * JW[1]) - Ja[0],
-         -kR * eR[1] - kW * eW[1] + (w2 * JW[0] - w0 * JW[2]) - Ja[1],
-         -kR * eR[2] - kW * eW[2] + (w0 * JW[1] - w1 * JW[0]) - Ja[2])
-    return TrackingResult(f, M, ex, ev, eR, eW, Rd, Wd, Wd_dot, alpha, A, degenerate)
+    eW = (w0 - u0, w1 - u1, w2 - u2)
+    a0 = w1 * u2 - w2 * u1 - z0
+    a1 = w2 * u0 - w0 * u2 - z1
+    a2 = w0 * u1 - w1 * u0 - z2
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = J_hat
+    JW0, JW1, JW2 = j00 * w0 + j01 * w1 + j02 * w2, j10 * w0 + j11 * w1 + j12 * w2, j20 * w0 + j21 * w1 + j22 * w2
+    M = (-kR * eR[0] - kW * eW[0] + (w1 * JW2 - w2 * JW1) - (j00 * a0 + j01 * a1 + j02 * a2),
+         -kR * eR[1] - kW * eW[1] + (w2 * JW0 - w0 * JW2) - (j10 * a0 + j11 * a1 + j12 * a2),
+         -kR * eR[2] - kW * eW[2] + (w0 * JW1 - w1 * JW0) - (j20 * a0 + j21 * a1 + j22 * a2))
+    return TrackingResult(f, M, ex, ev, eR, eW, Rd, Wd, Wd_dot, (a0, a1, a2), A, degenerate)
 
 
 def attitude_error_function(R, Rd) -> float:

@@ -84,7 +84,8 @@ class QuadXMixer:
         rp = (-a + b, a - b, a + b, -a - b)  # roll/pitch differential per motor
         exact = (q + rp[0] + y, q + rp[1] + y, q + rp[2] - y, q + rp[3] - y)
         if lo <= min(exact) and max(exact) <= hi:  # feasible: realise (f, M) exactly
-            return MixerOutput(exact, tuple(self.thrust_to_command(T) for T in exact), False, False)
+            cmd = self.thrust_to_command
+            return MixerOutput(exact, (cmd(exact[0]), cmd(exact[1]), cmd(exact[2]), cmd(exact[3])), False, False)
         saturated = False
         spread = max(rp) - min(rp)
         if spread > hi - lo:

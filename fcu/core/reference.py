@@ -7,6 +7,7 @@ jerk and snap to build Ωd and Ω̇d analytically (errata E12), and ψ̇, ψ̈ f
 from __future__ import annotations
 
 import math
+from math import cos, sin
 from typing import NamedTuple, Protocol
 
 ZERO3 = (0.0, 0.0, 0.0)
@@ -57,23 +58,32 @@ class Lissajous:
         self.phase = tuple(float(p) for p in phase)
         self.yaw0 = float(yaw0)
         self.yaw_rate = float(yaw_rate)
+        for name in ("center", "amplitude", "frequency", "phase"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"Lissajous {name}: expected 3 values (x, y, z NED), got {getattr(self, name)!r}")
+        # Per axis (c, ω, φ, A, Aω, -Aω², -Aω³, Aω⁴) for sample(): each product grouped left to right exactly
+        # as the per-sample expressions A*w*cs, -A*w2*sn, ... group it, so precomputing changes no bit.
+        # The public tuples above are read here only: change them by building a new Lissajous.
+        coef = []
+        for c, A, w, p in zip(self.center, self.amplitude, self.frequency, self.phase):
+            w2 = w * w
+            coef.append((c, w, p, A, A * w, -A * w2, -A * w2 * w, A * w2 * w2))
+        self._coef = tuple(coef)
 
     def sample(self, t: float) -> RefSample:
-        x, v, a, j, s = [], [], [], [], []
-        for c, A, w, p in zip(self.center, self.amplitude, self.frequency, self.phase):
-            sn, cs = math.sin(w * t + p), math.cos(w * t + p)
-            w2 = w * w
-            x.append(c + A * sn)
-            v.append(A * w * cs)
-            a.append(-A * w2 * sn)
-            j.append(-A * w2 * w * cs)
-            s.append(A * w2 * w2 * sn)
+        (c0, w0, p0, A0, v0, a0, j0, s0), (c1, w1, p1, A1, v1, a1, j1, s1), (c2, w2, p2, A2, v2, a2, j2, s2) = \
+            self._coef
+        sn0, cs0 = sin(w0 * t + p0), cos(w0 * t + p0)
+        sn1, cs1 = sin(w1 * t + p1), cos(w1 * t + p1)
+        sn2, cs2 = sin(w2 * t + p2), cos(w2 * t + p2)
         yaw, yaw_rate, yaw_acc = self.yaw0 + self.yaw_rate * t, self.yaw_rate, 0.0
         if self.yaw_amplitude:
             Ay, wy = self.yaw_amplitude, self.yaw_frequency
-            sn, cs = math.sin(wy * t), math.cos(wy * t)
+            sn, cs = sin(wy * t), cos(wy * t)
             yaw, yaw_rate, yaw_acc = yaw + Ay * sn, yaw_rate + Ay * wy * cs, -Ay * wy * wy * sn
-        return RefSample(tuple(x), tuple(v), tuple(a), tuple(j), tuple(s), yaw, yaw_rate, yaw_acc)
+        return RefSample((c0 + A0 * sn0, c1 + A1 * sn1, c2 + A2 * sn2), (v0 * cs0, v1 * cs1, v2 * cs2),
+                         (a0 * sn0, a1 * sn1, a2 * sn2), (j0 * cs0, j1 * cs1, j2 * cs2),
+                         (s0 * sn0, s1 * sn1, s2 * sn2), yaw, yaw_rate, yaw_acc)
 
 
 class Hover:
