@@ -25,6 +25,7 @@ import time
 import pytest
 
 from daemons import ROOT, Daemons
+from pymavlink.dialects.v20.common import MAV_SYS_STATUS_PREARM_CHECK as PREARM_CHECK
 from gcs_tools.offboard_client import OffboardClient, offboard_url
 
 pytestmark = pytest.mark.integration
@@ -40,6 +41,7 @@ class Client(OffboardClient):
     def __init__(self, url):
         super().__init__(url)
         self.texts, self.beats, self.track, self._chunks = [], [], [], {}
+        self.armable = False
 
     def _handle(self, m):
         t, now = m.get_type(), time.monotonic()
@@ -56,6 +58,8 @@ class Client(OffboardClient):
             self.beats.append((now, m.system_status, bool(m.base_mode & 128), (m.custom_mode >> 16) & 0xFF))
         elif t == "LOCAL_POSITION_NED":
             self.track.append((now, m.time_boot_ms * 1e-3, m.x, m.y, m.z))
+        elif t == "SYS_STATUS":
+            self.armable = bool(m.onboard_control_sensors_health & PREARM_CHECK)
         super()._handle(m)
 
     def wait_text(self, text, timeout_s, after):
@@ -78,6 +82,8 @@ class Client(OffboardClient):
     def offboard_hover(self):
         self.start_stream(lambda t: {"position": TARGET, "yaw": 0.0}, rate_hz=20.0)
         self.pump(0.5)
+        # as a MAVSDK user waits for health.is_armable: SYS_STATUS's pre-arm bit (a fresh state feed among others)
+        self.wait(lambda: self.armable, 10.0, f"never armable; STATUSTEXTs: {[x for _, x in self.texts]}")
         self.set_mode("OFFBOARD")
         self.arm()
 
