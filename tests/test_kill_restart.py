@@ -188,7 +188,8 @@ def test_fcu_killed_and_restarted_mid_flight():
           f"client re-armed it ({t_rearm - t_relock:.3f} s after the re-lock; z at re-arm {z_rearm:.3f}); "
           f"{resumed:.3f} m from the target 6 s later")
     assert t_stall - t_kill < 0.2 + 0.5  # plant.lockstep_timeout_s (0.2 s) + log/poll delay
-    assert 1.0 <= t_lostp - t_kill <= 1.0 + 0.5  # plant.heartbeat_timeout_s
+    # plant.heartbeat_timeout_s after the fcu's last datagram, which left up to a step (2 ms) before the kill
+    assert 1.0 - 0.01 <= t_lostp - t_kill <= 1.0 + 0.5
     assert t_relock - t_start < 20.0  # the new fcu's first heartbeats (+ process start-up on a loaded machine)
     assert "stall" in stall_line and "re-locked" in relock_line and "lost" in lost_line
     assert all(b >= a - 0.002 for a, b in zip(times, times[1:]))  # the plant's clock: never back
