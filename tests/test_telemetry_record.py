@@ -339,3 +339,75 @@ def test_recorder_stops_with_its_parent(tmp_path):
     else:
         os.kill(pid, signal.SIGKILL)
         pytest.fail("the orphaned recorder did not stop")
+
+
+def test_vehicle_time_target_and_its_control_line():
+    """`gcs record --stdin-control`'s stop rule: every key ending in a suffix recorded up to T; a key not seen
+    lags; the control line is parsed strictly."""
+    target = record.VehicleTimeTarget(timeout_s=5.0)
+    assert target.lagging({"geoadapt/3/plant/truth": 1}) == {}  # no target yet: nothing to wait for
+    target.set(2.0, ["plant/truth", "fcu/state"])
+    newest = {"geoadapt/3/plant/truth": 2_000_000_000, "geoadapt/3/fcu/state": 1_990_000_000}
+    assert target.lagging(newest) == {"fcu/state": pytest.approx(1.99)}
+    newest["geoadapt/3/fcu/state"] = 2_000_000_000
+    assert target.lagging(newest) == {}
+    assert target.lagging({"geoadapt/3/plant/truth": 3_000_000_000}) == {"fcu/state": None}
+    # a suffix matches whole key segments only: "truth" is not "plant/truth"'s lookalike "xplant/truth"
+    assert target.lagging({"geoadapt/3/xplant/truth": 3_000_000_000, "geoadapt/3/fcu/state": 3_000_000_000}) == {
+        "plant/truth": None}
+    assert record.parse_control_line("until 21.02 plant/truth fcu/status\n") == (21.02, ["plant/truth", "fcu/status"])
+    for bad in ("until 3", "stop 3 plant/truth", "until nan plant/truth", "until -1 plant/truth",
+                "until inf plant/truth", "until x plant/truth"):
+        with pytest.raises(ValueError):
+            record.parse_control_line(bad)
+
+
+def test_record_until_vehicle_time_from_stdin(tmp_path):
+    """The way `gcs run` finishes a recording: told on stdin to record up to vehicle time T, the recorder
+    ignores a bad line, keeps recording until the publisher's stamps reach T (here 2 s of a 200 Hz publisher,
+    told after 0.3 s), then stops by itself with every sample up to T in the file."""
+    port_base = free_port_base()
+    out = tmp_path / "until.mcap"
+    fcu = rec = None
+    try:
+        fcu = spawn("fcu", port_base, "--rate", "200", "--wait-match", "30")  # publishes once the recorder is there
+        assert read_event(fcu)["event"] == "ready"
+        rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", str(out), "--port-base",
+                                str(port_base), "--stdin-control", "--until-timeout", "60"],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        head = []
+        for line in rec.stderr:
+            head.append(line)
+            if "gcs record: subscribed" in line:
+                break
+        time.sleep(0.3)
+        rec.stdin.write("until soon fcu/state\nuntil 2.0 fcu/state\n")
+        rec.stdin.flush()
+        _, err = rec.communicate(timeout=60)
+        err = "".join(head) + err
+        assert rec.returncode == 0, err
+        assert "(vehicle_time)" in err and "not reached" not in err, err
+        assert "gcs record: stdin: could not convert string to float: 'soon'" in err  # said, not fatal
+        stamps = [log_ns for key, _, log_ns, _, _ in iter_messages(out) if key == "geoadapt/0/fcu/state"]
+        assert max(stamps) >= 2_000_000_000
+        assert len([s for s in stamps if s <= 2_000_000_000]) == 401  # seq 0..400 at 200 Hz: none lost
+    finally:
+        _cleanup(fcu, rec)
+
+
+def test_flight_log_counts_the_samples_after_a_recording_that_ends_early(tmp_path):
+    """A recording cut 0.5 s before the flight's end (what a recorder stopped at a wall-clock moment leaves when
+    the daemons' telemetry lags) is not a shorter flight: the 50 grid times after its end count as missing, and
+    the log says where the recording ends. The whole flight recorded: nothing missing."""
+    from gcs_tools.telemetry.flight_log import flight_log_from_recording
+
+    rate = 500
+    for name, last_s, want_missing in (("cut", 1.5, 50), ("whole", 2.2, 0)):
+        path = tmp_path / f"{name}.mcap"
+        with TelemetryMcapWriter(path) as w:
+            for seq in range(int(last_s * rate) + 1):
+                for topic in ("plant/truth", "plant/inertia", "fcu/reference", "fcu/estimate", "fcu/errors"):
+                    w.write(f"geoadapt/0/{topic}", encoded(topic, seq, rate), seq)
+        log = flight_log_from_recording(path, 0, 0.0, 2.0)
+        assert log.extra["truth_samples_missing"] == want_missing, name
+        assert log.extra["recorded_until_s"] == pytest.approx(min(last_s, 2.0)), name

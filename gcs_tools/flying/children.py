@@ -126,6 +126,7 @@ class Children:
 
 
 RECORDER_QUIET_S = 15.0  # a recorder whose daemons are gone stops by itself, even if nobody is left to stop it
+RECORDER_CATCH_UP_S = 20.0  # wall time a recorder gets to receive a flight's last vehicle time (finish_recorder)
 
 
 def launch_recorder(mcap_path, instance, port_base, log_path, timeout=30.0) -> subprocess.Popen:
@@ -136,8 +137,9 @@ def launch_recorder(mcap_path, instance, port_base, log_path, timeout=30.0) -> s
     try:
         return subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", mcap_path, "--instance",
                                  str(instance), "--port-base", str(port_base), "--connect-timeout", str(timeout),
-                                 "--until-quiet", str(RECORDER_QUIET_S), "--parent-pid", str(os.getpid())],
-                                stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                 "--until-quiet", str(RECORDER_QUIET_S), "--parent-pid", str(os.getpid()),
+                                 "--stdin-control", "--until-timeout", str(RECORDER_CATCH_UP_S)],
+                                stdin=subprocess.PIPE, stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                 start_new_session=True)
     finally:
         fh.close()
@@ -158,10 +160,31 @@ def wait_recorder(proc, log_path, timeout=30.0, check=None) -> None:
         time.sleep(0.05)
 
 
+def finish_recorder(proc, t_end_s: float, suffixes, timeout=RECORDER_CATCH_UP_S) -> int:
+    """Let the recorder record every key ending in one of ``suffixes`` up to vehicle time ``t_end_s``, then
+    finish: under load the daemons' telemetry reaches it seconds after the flight (a SIGTERM at the flight's
+    end cut a recording 1.5 s of vehicle time short, and its "last 10 s" with it). It gives up after
+    ``timeout`` s (its log says which key lagged); SIGTERM after that."""
+    if proc.poll() is None and proc.stdin is not None:
+        try:
+            proc.stdin.write(f"until {t_end_s!r} {' '.join(suffixes)}\n".encode())
+            proc.stdin.close()
+        except (BrokenPipeError, OSError):
+            pass
+        try:
+            return proc.wait(timeout + 5.0)
+        except subprocess.TimeoutExpired:
+            pass
+    return stop_recorder(proc)
+
+
 def stop_recorder(proc, timeout=20.0) -> int:
     """SIGTERM: the recorder drains what arrived, finishes the MCAP file and closes its session (one still
     importing, before its handler is in place, just ends: it had recorded nothing)."""
-    return stop_process(proc, signal.SIGTERM, timeout)
+    code = stop_process(proc, signal.SIGTERM, timeout)
+    if proc.stdin is not None and not proc.stdin.closed:
+        proc.stdin.close()
+    return code
 
 
 class PortTaken(RuntimeError):

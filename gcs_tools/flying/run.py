@@ -40,11 +40,15 @@ from gcs_tools.errors import EXIT_FLIGHT, EXIT_OK, UsageError
 from gcs_tools.progress import MultiProgress, Progress
 from gcs_tools.telemetry.flight_log import flight_log_from_recording
 
-from .children import (ChildDied, Children, PortTaken, check_instance_ports, find_free_instance, launch_recorder,
-                       stop_recorder, wait_recorder)
+from .children import (ChildDied, Children, PortTaken, check_instance_ports, find_free_instance, finish_recorder,
+                       launch_recorder, stop_recorder, wait_recorder)
 from .flight import fly_trajectory, vehicle_param
 from .flight_watch import FlightFailure, FlightWatch, describe, recorded_failure
 from .offboard_client import OffboardClient, offboard_url
+
+
+# what the summary and the figures are computed from (flight_log_from_recording, recorded_failure)
+RECORDED_KEYS = ("plant/truth", "fcu/reference", "fcu/estimate", "fcu/errors", "fcu/status")
 
 
 def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, progress=None) -> dict:
@@ -102,16 +106,18 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
         except FlightFailure as e:
             kids.check()  # a child that died explains a stopped clock or a lost link better
             failure = e.failure
-        if failure is None:
-            client.pump(0.3)  # let the last telemetry arrive
         if prog is not None:
             prog.done("FAILED" if failure else "")
         clean = True
     finally:
         if client is not None:
             client.close()
-        # after a crash the recording is lost anyway: do not wait long for a recorder that never connected
-        rec_code = stop_recorder(rec, timeout=20.0 if clean else 3.0)
+        # A flight that ended as commanded is recorded to its last vehicle time, however late its telemetry
+        # comes; after a crash the recording is lost anyway: do not wait long for a recorder that never connected.
+        if clean and failure is None and flight is not None:
+            rec_code = finish_recorder(rec, flight["t0_vehicle_s"] + duration, RECORDED_KEYS)
+        else:
+            rec_code = stop_recorder(rec, timeout=20.0 if clean else 3.0)
         codes = kids.stop()
     wall = time.monotonic() - wall0
     if rec_code != 0:
@@ -151,6 +157,7 @@ def run_variant(scenario, name, cfg, out_dir, overrides, instance, quiet=False, 
         "recorded_samples": sum(ch["messages"] for ch in mcap_summary(mcap_path).values()),
         "synchronous_offboard": watch.synchronous if watch is not None else None,
         "truth_samples_missing": log.extra["truth_samples_missing"] if log is not None else None,
+        "recorded_until_s": log.extra["recorded_until_s"] if log is not None else None, "duration_s": duration,
         "t0_vehicle_s": t0,
     })
     fstats = kids.fcu_exit_stats()
@@ -373,11 +380,15 @@ def run(args) -> int:
         raise UsageError("--jobs must be >= 1")
     result = run_scenario_daemons(args.scenario, args.out, args.overrides, args.speed, args.quiet, args.instance,
                                   args.jobs, synchronous=args.synchronous)
+    from gcs_tools.telemetry.report import incomplete_text
+
     for name, r in result["runs"].items():
         if not r.get("ok", True):
             print(f"gcs run: {name} FAILED: {describe(r['failure'])}", file=sys.stderr)
             continue
         print(f"{name}: rms error vs commanded trajectory, last 10 s {r['rms_position_error_last10s_m'] * 1000:.3g} mm"
               f", m_hat {r['final_mass_estimate_kg']:.4f} kg, {r['real_time_factor']:.1f}x real time")
+        if (text := incomplete_text(name, r)) is not None:
+            print(f"gcs run: warning: {text}", file=sys.stderr)
     print(f"report: {os.path.join(args.out, 'report.md')}")
     return EXIT_OK if result["ok"] else EXIT_FLIGHT

@@ -22,7 +22,8 @@ def flight_log_from_recording(path, instance, t0, duration, ref=None, data=None,
     the fcu's reference if no ``ref``), xd_fcu the fcu's own reference (fcu/reference).
 
     In lockstep the plant's and the fcu's stamps are one clock, and every grid time is a recorded step (a
-    missing one is counted in ``extra["truth_samples_missing"]``). Free-running, the plant stamps its own
+    missing one is counted in ``extra["truth_samples_missing"]``, also those after a recording's early end;
+    ``extra["recorded_until_s"]`` is the last trajectory time sampled). Free-running, the plant stamps its own
     simulated time and the fcu its monotonic time since start: the two agree only to a few milliseconds, and
     the truth is interpolated at the fcu's times."""
     from .mcap_io import load_topics  # mcap only when a file is read
@@ -54,7 +55,11 @@ def flight_log_from_recording(path, instance, t0, duration, ref=None, data=None,
     timing = d.get("fcu/timing", {})
     # In lockstep every 10 ms grid time is a plant step; a grid time without its truth sample is a sample the
     # recording lost (the position there is interpolated): counted, so a summary never hides it.
-    missing = int(np.count_nonzero(~np.isin(t_us, truth_us))) if n and lockstep else None
+    # A recording that ends before the flight does (its recorder stopped early) misses the grid times after its
+    # end too: counted over the whole [0, duration].
+    full_us = t0_us + np.arange(dur_us // LOG_STEP_US + 1, dtype=np.int64) * LOG_STEP_US
+    missing = int(np.count_nonzero(~np.isin(full_us, truth_us))) if lockstep else None
     return FlightLog(t, x, xd, eR, m_hat, J_hat, m_true, J_true, eig, xd_fcu=xd_fcu,
                      extra={"period_s": timing.get("period_s"), "dropped": timing.get("telemetry_dropped"),
-                            "truth_samples_missing": missing})
+                            "truth_samples_missing": missing,
+                            "recorded_until_s": float(t[-1]) if n else None})

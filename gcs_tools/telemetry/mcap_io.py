@@ -105,6 +105,7 @@ class TelemetryMcapWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, int | None]] = {}  # key -> (channel id, timestamp offset)
         self.counts: dict[str, int] = defaultdict(int)  # per zenoh key
+        self.newest_vehicle_ns: dict[str, int] = {}  # per zenoh key with a timestamp: the latest vehicle time written
         self.derived_counts: dict[str, int] = defaultdict(int)  # per derived channel (/tf)
         self._closed = False
 
@@ -136,6 +137,8 @@ class TelemetryMcapWriter:
         if ts_off is not None and len(data) >= ts_off + 8:
             vehicle_ns = _U64.unpack_from(data, ts_off)[0] * 1000
             self._vehicle_ns = vehicle_ns
+            if vehicle_ns > self.newest_vehicle_ns.get(key, -1):
+                self.newest_vehicle_ns[key] = vehicle_ns
         if self.log_time == "vehicle":
             log_time_ns = self._vehicle_ns if vehicle_ns is None else vehicle_ns
         else:

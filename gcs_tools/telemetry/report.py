@@ -47,7 +47,7 @@ def write_report(result: dict, logs: dict, out_dir: str, figures: dict | None = 
                                                                             log=lambda *_: None)]
     figures["compare"] = ([os.path.relpath(p, out_dir) for p in compare_variants(logs, out_dir, result["scenario"])]
                           if logs else [])
-    lines = [f"# {result['scenario']}", ""] + failure_lines(result["runs"]) + [
+    lines = [f"# {result['scenario']}", ""] + failure_lines(result["runs"]) + incomplete_lines(result["runs"]) + [
              "Flown by `gcs run`: the real `plant` and `fcu` daemons over MAVLink 2 / UDP, the offboard client "
              + ("(synchronous offboard), " if all(r.get("synchronous_offboard") for r in result["runs"].values())
                 else "(PX4's asynchronous offboard), ")
@@ -79,6 +79,23 @@ def write_report(result: dict, logs: dict, out_dir: str, figures: dict | None = 
     with open(os.path.join(out_dir, "report.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return figures
+
+
+def incomplete_text(name: str, run: dict) -> str | None:
+    """One sentence when a variant's recording lacks truth samples of its flight (None when it has them all)."""
+    missing = run.get("truth_samples_missing")
+    if not missing:
+        return None
+    until = run.get("recorded_until_s")
+    where = f"recorded to t = {until:.2f} s of {run.get('duration_s', float('nan')):g} s" if until is not None else "nothing recorded"
+    return (f"{name}: the recording lacks {missing} of the flight's 10 ms truth samples ({where}): its figures "
+            "cover only what was recorded")
+
+
+def incomplete_lines(runs: dict) -> list:
+    """The report's warning lines for recordings that do not cover their flight."""
+    texts = [t for n, r in runs.items() if (t := incomplete_text(n, r)) is not None]
+    return ["## Incomplete recording", ""] + [f"- **{t}**" for t in texts] + [""] if texts else []
 
 
 def failure_lines(runs: dict) -> list:
