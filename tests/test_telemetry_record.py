@@ -411,3 +411,14 @@ def test_flight_log_counts_the_samples_after_a_recording_that_ends_early(tmp_pat
         log = flight_log_from_recording(path, 0, 0.0, 2.0)
         assert log.extra["truth_samples_missing"] == want_missing, name
         assert log.extra["recorded_until_s"] == pytest.approx(min(last_s, 2.0)), name
+
+
+def test_report_names_an_incomplete_recording():
+    from gcs_tools.telemetry.report import incomplete_lines, incomplete_text
+
+    runs = {"adaptive": {"truth_samples_missing": 0}, "fixed": {"truth_samples_missing": 146,
+                                                              "recorded_until_s": 18.54, "duration_s": 20.0}}
+    assert incomplete_text("adaptive", runs["adaptive"]) is None
+    text = incomplete_text("fixed", runs["fixed"])
+    assert "146" in text and "18.54 s of 20 s" in text
+    assert incomplete_lines(runs)[0] == "## Incomplete recording" and incomplete_lines({"a": {}}) == []
