@@ -40,8 +40,7 @@ def test_composite_law_flies_in_the_fcu_and_reports_its_information(tmp_path):
         rec.start()
         c = OffboardClient(offboard_url(d.instance))
         try:
-            c.wait_vehicle(20)
-            c.wait_vehicle_time(0.5)
+            c.wait_vehicle(20)  # synchronous: vehicle time holds at 0 until the flight streams
             assert decode_param_value(c.get_param("GA_LAW"), INT32) == 1
             assert c.get_param("GA_TAU") == pytest.approx(0.1)
             flight = fly_trajectory(c, reference_from_config(cfg), 20.0)

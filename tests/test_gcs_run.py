@@ -99,14 +99,16 @@ REPRO = SHORT + ["scenario.duration_s=6"]  # later --set wins: 6 s of the seed's
 
 
 def test_same_run_under_load_and_one_job_at_a_time_gives_the_same_numbers(tmp_path):
-    """Synchronous offboard in lockstep: the run is a function of vehicle time only. A short seed run, the same again
-    with two CPU-burning processes on the 2 cores, and once more with --jobs 1 (the variants one after the
-    other): no failsafe, and every figure of both variants equal to the first run's to 1e-9 relative."""
-    r = gcs("run", SEED, "--out", str(tmp_path / "first"), *run_args(*REPRO), "--quiet",
-            "--instance", str(free_block(2)))
-    assert r.returncode == 0, r.stderr[-3000:]
-    first = json.loads((tmp_path / "first" / "summary.json").read_text())
+    """Synchronous offboard in lockstep: the run is a function of vehicle time only. A short seed run with --jobs 1
+    (the variants one after the other) on a machine as quiet as the suite leaves it, and the same run with both
+    variants at once while two CPU-burning processes load the 2 cores: no failsafe in either, and every figure of
+    both variants equal to 1e-9 relative."""
+    serial = gcs("run", SEED, "--out", str(tmp_path / "serial"), *run_args(*REPRO), "--quiet", "--jobs", "1",
+                 "--instance", str(free_block(2)))
+    assert serial.returncode == 0, serial.stderr[-3000:]
+    first = json.loads((tmp_path / "serial" / "summary.json").read_text())
     assert_flew_the_scenario(first, converged=False)
+    assert first["concurrent_jobs"] == 1
     burners = [_burn(), _burn()]
     try:
         loaded = gcs("run", SEED, "--out", str(tmp_path / "loaded"), *run_args(*REPRO), "--quiet",
@@ -115,18 +117,15 @@ def test_same_run_under_load_and_one_job_at_a_time_gives_the_same_numbers(tmp_pa
         for b in burners:
             b.kill()
             b.wait()
-    serial = gcs("run", SEED, "--out", str(tmp_path / "serial"), *run_args(*REPRO), "--quiet", "--jobs", "1",
-                 "--instance", str(free_block(2)))
-    for r2, d in ((loaded, "loaded"), (serial, "serial")):
-        assert r2.returncode == 0, (d, r2.stderr[-3000:])
-        again = json.loads((tmp_path / d / "summary.json").read_text())
-        assert_flew_the_scenario(again, converged=False)
-        assert d != "serial" or again["concurrent_jobs"] == 1
-        for variant in ("adaptive", "fixed"):
-            a, b = first["runs"][variant], again["runs"][variant]
-            for key in SUMMARY_FIGURES:
-                assert np.allclose(b[key], a[key], rtol=1e-9, atol=0.0), (d, variant, key, a[key], b[key])
-            assert b["t0_vehicle_s"] == a["t0_vehicle_s"]
+    assert loaded.returncode == 0, loaded.stderr[-3000:]
+    again = json.loads((tmp_path / "loaded" / "summary.json").read_text())
+    assert_flew_the_scenario(again, converged=False)
+    assert again["concurrent_jobs"] == min(2, os.cpu_count() or 1)  # both variants at once where the cores allow
+    for variant in ("adaptive", "fixed"):
+        a, b = first["runs"][variant], again["runs"][variant]
+        for key in SUMMARY_FIGURES:
+            assert np.allclose(b[key], a[key], rtol=1e-9, atol=0.0), (variant, key, a[key], b[key])
+        assert b["t0_vehicle_s"] == a["t0_vehicle_s"]
 
 
 def test_figures_exist_and_report_names_them(seed_run):

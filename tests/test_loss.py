@@ -42,8 +42,7 @@ def test_seed_converges_with_10_percent_loss_on_both_links():
         d.start("fcu")
         c = OffboardClient(f"udpin:127.0.0.1:{client_port}")
         try:
-            c.wait_vehicle(30)
-            c.wait_vehicle_time(1.0)
+            c.wait_vehicle(30)  # synchronous: vehicle time holds at 0 until the flight streams
             s = fly_trajectory(c, reference_from_config(cfg), 20.0)
         finally:
             c.close()

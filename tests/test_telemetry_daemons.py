@@ -22,12 +22,14 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture(scope="module")
 def real_time_flight(tmp_path_factory):
-    """30 s of the seed trajectory at real time (plant.speed_factor = 1), recorded by a separate session."""
+    """30 s of the seed trajectory at real time (plant.speed_factor = 1), recorded by a separate session (a thread of
+    this process). Synchronous offboard: the recorder thread shares this process's GIL with the client, and with
+    PX4's rule a loaded machine (load 12) once starved the stream for 0.54 s, an offboard-loss gap."""
     out = tmp_path_factory.mktemp("tel")
     path = out / "flight.mcap"
     cfg = load_config(SEED, variant="adaptive")
     lpn = []
-    with Daemons(variant="adaptive", overrides=["plant.speed_factor=1"]) as d:
+    with Daemons(variant="adaptive", overrides=["plant.speed_factor=1", "fcu.offboard.synchronous=true"]) as d:
         stop = threading.Event()
         res = {}
         rec = threading.Thread(target=lambda: res.setdefault(
@@ -35,8 +37,7 @@ def real_time_flight(tmp_path_factory):
         rec.start()
         c = OffboardClient(offboard_url(d.instance))
         try:
-            c.wait_vehicle(20)
-            c.wait_vehicle_time(1.0)
+            c.wait_vehicle(20)  # vehicle time holds at 0 until the flight streams
             fly_trajectory(c, reference_from_config(cfg), 30.0)
             c.pump(0.3)
             lpn = list(c.samples)

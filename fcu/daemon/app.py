@@ -287,7 +287,8 @@ class FcuApp:
         if self.state_lost and wall >= self._next_safe:
             self._next_safe = wall + SAFE_RESEND_S
             self._send_safe_command(wall)
-        if seen is None and wall - self._waiting_logged >= WAITING_LOG_S:  # no plant yet: say so, not flooding
+        # no plant yet: say so, not flooding (a state held for the synchronous client is the plant answering)
+        if seen is None and self._pending is None and wall - self._waiting_logged >= WAITING_LOG_S:
             self._waiting_logged = wall
             self.log(f"waiting for the plant: no state from {self.plant.plant_addr[0]}:{self.plant.plant_addr[1]} "
                      f"after {wall - self.boot_wall:.0f} s (is `plant --instance {self.instance}` running?)")

@@ -4,12 +4,14 @@ watch, stop, their logs), the `gcs record` recorder process, and the instance's 
 a port in use raises PortTaken. Shared by `gcs run` and `gcs fleet`."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 from geoadapt.startup import MAX_INSTANCE, validate_links
@@ -62,23 +64,49 @@ def find_free_instance(cfg, start: int = 0) -> int:
     raise RuntimeError("no free instance number (all ports 0..249 taken)")
 
 
+@contextlib.contextmanager
+def stop_requests_deferred():
+    """SIGINT and SIGTERM that arrive while the block runs are delivered when it ends (to the handlers in place
+    then): a child started in it is always recorded before a stop request's handler runs. (Blocking the signals
+    instead would hand the blocked mask on to the child.) Main thread only; elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, _frame: pending.append(signum))
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in pending:
+            signal.raise_signal(sig)
+
+
 class Children:
     """The two daemons of one variant; logs go to DIR/logs/<variant>-<name>.log."""
 
     def __init__(self, scenario_path, variant, instance, overrides, log_dir):
         self.procs, self.logs = {}, {}
         os.makedirs(log_dir, exist_ok=True)
-        for name in ("plant", "fcu"):
-            cmd = [sys.executable, "-m", f"{name}.daemon.main", "--config", scenario_path, "--variant", variant,
-                   "--instance", str(instance)]
-            for o in overrides:
-                cmd += ["--set", o]
-            path = os.path.join(log_dir, f"{variant}-{name}.log")
-            self.logs[name] = path
-            with open(path, "w") as fh:
-                self.procs[name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
-                                                    env=dict(os.environ, PYTHONUNBUFFERED="1"),
-                                                    start_new_session=True)  # Ctrl-C is ours to forward
+        try:
+            for name in ("plant", "fcu"):
+                cmd = [sys.executable, "-m", f"{name}.daemon.main", "--config", scenario_path, "--variant", variant,
+                       "--instance", str(instance)]
+                for o in overrides:
+                    cmd += ["--set", o]
+                path = os.path.join(log_dir, f"{variant}-{name}.log")
+                self.logs[name] = path
+                with open(path, "w") as fh, stop_requests_deferred():  # a stop request waits until the child is ours
+                    self.procs[name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
+                                                        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                                        start_new_session=True)  # Ctrl-C is ours to forward
+        except BaseException:
+            # `gcs run` stops a variant's worker (SIGTERM → SystemExit) when another variant failed; arriving while
+            # the daemons start, it must not leave the one already started running on its own session
+            self.stop(timeout=3.0)
+            raise
 
     def check(self) -> None:
         for name, p in self.procs.items():
