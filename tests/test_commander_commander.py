@@ -448,9 +448,11 @@ def test_rejected_setpoints_report_and_do_not_refresh(cmd):
     assert not cmd.offboard_signal_fresh(0.1)
     assert send_sp(cmd, 0.2, position_sp(0, 0, -1, target=(9, 1))).ignored
     assert cmd.drain_statustext() == [] and not cmd.offboard_signal_fresh(0.2)
+    nan_q = mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 7, (math.nan, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.5)
+    dec = deliver_attitude_target(cmd, 0.3, nan_q)
+    assert not dec.accepted and "non-finite quaternion" in dec.reason and not cmd.offboard_signal_fresh(0.3)
     att = mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 7, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.5)
-    dec = deliver_attitude_target(cmd, 0.3, att)
-    assert not dec.accepted and "not supported" in dec.reason and not cmd.offboard_signal_fresh(0.3)
+    assert deliver_attitude_target(cmd, 0.4, att).accepted and cmd.offboard_signal_fresh(0.4)  # attitude offboard
 
 
 def test_body_ned_setpoint_uses_given_or_last_attitude(cmd):

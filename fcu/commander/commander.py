@@ -89,6 +89,7 @@ from typing import NamedTuple
 from fcu.core.linalg import quat_to_R
 
 from . import modes
+from .attitude_offboard import AttitudeOffboard
 from .braking import BrakeLimits, hold_plan, plan_brake, stopping_point
 from .arming import arm_check
 from .failsafe import FailsafeFlags, Failsafes
@@ -127,6 +128,7 @@ class TickOutput(NamedTuple):
     failsafe: FailsafeFlags
     statustexts: tuple  # ((MAV_SEVERITY, text), ...) to send now
     offboard_since: float | None
+    attitude: object = None  # fcu.core.attitude_control.AttitudeTarget: fly Lee's attitude mode (attitude_offboard.py)
 
 
 def _finite_seq(values, n) -> bool:
@@ -166,6 +168,7 @@ class Commander:
         self._sp_time = None
         self._sp_seen = False
         self._last_reject = (None, -math.inf)
+        self.attitude_offboard = AttitudeOffboard()  # SET_ATTITUDE_TARGET (attitude_offboard.py)
         # failsafes (failsafe.py): offboard, datalink, state, geofence (GF_ACTION taken), estimator (set by the
         # daemon from the health monitor, health.py)
         self._fs = Failsafes()
@@ -377,7 +380,10 @@ class Commander:
             if fence.enabled:  # plan on a copy: a refused setpoint must leave the stream state untouched
                 spref = copy.copy(spref)
             spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE")
-            ref = spref.update(now, self._ref, sp, self._limits())
+            if self.attitude_offboard.active:  # from attitude flight: start from the vehicle (attitude_offboard.py)
+                ref = spref.engage(now, self._ref, sp, now, self._limits())
+            else:
+                ref = spref.update(now, self._ref, sp, self._limits())
             if fence.enabled:  # a resend too: it keeps an extrapolating tail alive for COM_OF_LOSS_T more
                 why = self._fence_reach(now, ref)
         if why is not None:
@@ -386,6 +392,7 @@ class Commander:
         self._sp = sp
         self._sp_time = now
         self._sp_seen = True
+        self.attitude_offboard.position_setpoint()
         if fly:
             self._spref, self._ref = spref, ref
         return SetpointDecode(True, sp)
@@ -470,11 +477,16 @@ class Commander:
             self._fs.estimator.clear()
 
     def on_attitude_setpoint(self, now, sp: AttitudeSetpoint) -> SetpointDecode:
-        """SET_ATTITUDE_TARGET, decoded by the receiver as PX4 does, but not flown: the geometric controller here
-        tracks positions only, so it is refused with a reason and does NOT refresh the offboard signal."""
-        reason = "SET_ATTITUDE_TARGET not supported: attitude/rate offboard control is not implemented"
-        self._report_reject(now, reason)
-        return SetpointDecode(False, sp, reason)
+        """SET_ATTITUDE_TARGET, decoded by the receiver as PX4 does: checked and taken by attitude_offboard.py
+        (then it refreshes the offboard signal like any setpoint, and in OFFBOARD `tick` flies it through Lee's
+        attitude mode), or refused with a reason, which does not refresh the signal."""
+        why = self.attitude_offboard.accept(now, sp, self._R)
+        if why is not None:
+            self._report_reject(now, why)
+            return SetpointDecode(False, sp, why)
+        self._sp_time = now
+        self._sp_seen = True
+        return SetpointDecode(True, sp)
 
     # ---------------------------------------------------------------- commands
     def handle_command(self, now, cmd: VehicleCommand) -> CommandResult:
@@ -581,8 +593,11 @@ class Commander:
     def tick(self, now, thrust=None, hover_thrust=None) -> TickOutput:
         """One control step at vehicle time `now`. thrust: the collective thrust f (N) last commanded;
         hover_thrust: the hover estimate m̂ g (N); both optional (used by the landed detector)."""
+        att = self.attitude_offboard
         if self._armed:
             self._offboard_gate(now)
+            if self._nav == NavState.OFFBOARD and att.active and self._state_ok():  # the reference is the vehicle
+                self._ref = att.state_reference(now, self._x, self._v, self._R, self._yaw, thrust, hover_thrust)
             if (self._nav == NavState.AUTO_TAKEOFF and self._ref.kind == "takeoff"
                     and now >= self._ref.t_end_pos):
                 self._set_nav(now, NavState.AUTO_LOITER, user=True)  # navigator: takeoff done → Hold
@@ -619,8 +634,10 @@ class Commander:
         # Not on the ground, and not touching it: adaptation stops at ground contact (see landed.py).
         adapt = (self._armed and self._landed_state != ON_GROUND and not self._land.ground_contact
                  and not self._fs.state.active and now >= self._adapt_after)
+        target = (att.target(now) if self._armed and self._nav == NavState.OFFBOARD and att.active
+                  and self._state_ok() else None)
         return TickOutput(self._armed, self._nav, self._ref, sample, adapt, self._landed_state, self.failsafe,
-                          tuple(self.drain_statustext()), self._offboard_since)
+                          tuple(self.drain_statustext()), self._offboard_since, target)
 
     def _offboard_gate(self, now):
         if self._nav == NavState.OFFBOARD and not self.offboard_signal_fresh(now):
@@ -741,7 +758,9 @@ class Commander:
         nav = self._nav
         if nav == NavState.OFFBOARD:
             self._offboard_since = now
-            if self._sp is not None:
+            if self.attitude_offboard.active:
+                pass  # attitude flight: `tick` makes the reference the vehicle's state from now on
+            elif self._sp is not None:
                 self._spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE")
                 self._ref = self._spref.engage(now, self._ref, self._sp, self._sp_time, self._limits())
             else:

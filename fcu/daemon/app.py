@@ -48,6 +48,7 @@ from fcu.commander.health import HealthConfig, HealthMonitor
 from fcu.commander.modes import NavState
 from fcu.commander.params import ADAPTIVE_PARAMS, COMPOSITE_PARAMS, DLL_ACTIONS, GAIN_PARAMS, LAWS
 from fcu.commander.topics import SEV_CRITICAL, SEV_INFO, SEV_WARNING
+from fcu.core.attitude_control import AttitudeTrackingController
 from fcu.core.controller import AdaptiveGeometricController, composite_gains_from_config
 from fcu.core.safe_command import safe_motor_commands
 from geoadapt.config import ConfigError
@@ -107,6 +108,7 @@ class FcuApp:
         self.lockstep = cfg["fcu.lockstep"]
         self.rate_hz = cfg["fcu.rate_hz"]
         self.ctrl = AdaptiveGeometricController.from_config(cfg)
+        self.attitude_ctrl = AttitudeTrackingController(self.ctrl)  # Lee's attitude mode (SET_ATTITUDE_TARGET)
         self.composite_gains = composite_gains_from_config(cfg)  # applied when GA_LAW switches to composite
         # Checks across elements the schema cannot express, before anything is bound.
         if cfg["fcu.datalink.loss_action"] not in DLL_ACTIONS:
@@ -125,6 +127,7 @@ class FcuApp:
         self.commander = Commander(self.params, sysid=self.sysid, compid=1, origin_alt_m=self.origin[2],
                                    land_detector=LandDetector(free_space=not cfg["plant.ground.enabled"]),
                                    geofence=geofence)
+        self.commander.attitude_offboard.gravity = cfg["world.gravity"]
         self.health = HealthMonitor(HealthConfig.from_config(cfg))  # estimator health (issue 15)
         self.state_timeout_s = cfg["fcu.state_timeout_s"]
         self.state_timeout_lockstep_s = cfg["fcu.state_timeout_lockstep_s"]
@@ -472,7 +475,10 @@ class FcuApp:
         if tick.armed:
             ref = tick.sample
             adapt = tick.adapt_allowed and not self.health.tripped
-            out = self.ctrl.step(st.x, st.v, st.q, st.w, ref, dt, adapt=adapt)
+            if tick.attitude is not None:  # attitude offboard (fcu/commander/attitude_offboard.py)
+                out = self.attitude_ctrl.step(st.q, st.w, tick.attitude, dt, adapt=adapt)
+            else:
+                out = self.ctrl.step(st.x, st.v, st.q, st.w, ref, dt, adapt=adapt)
             motors = out.mix.commands
             if not out.finite:
                 self.streams.statustext(SEV_CRITICAL, "Failsafe: non-finite control, motors cut, estimate frozen")
@@ -685,6 +691,8 @@ class FcuApp:
                 f"plant_reordered={self.plant.reordered} "
                 f"plant_restarts={self.plant.restarts} safe_commands={self.safe_sends} "
                 f"adapt_saturated_skips={self.ctrl.saturated_skips} adapt_limited={self.ctrl.law.limited_steps} "
+                f"attitude_setpoints={self.commander.attitude_offboard.accepted} "
+                f"attitude_refused={self.commander.attitude_offboard.refused} "
                 f"rejects={rej}"
                 + (f" sync_waits={self.sync.waits} sync_wait_s={self.sync.wait_s:.3f} sync_lapses={self.sync.lapses} "
                    f"sync_queued={self.sync.queued} sync_refused={self.sync.refused}" if self.sync is not None else ""))

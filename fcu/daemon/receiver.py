@@ -7,7 +7,8 @@ Where each message goes:
 - HEARTBEAT of type GCS → `Commander.on_gcs_heartbeat` (the GCS connection; the clock is the daemon's).
 - SET_POSITION_TARGET_LOCAL_NED → setpoint_decode.py (PX4's reading, BODY_NED rotated with the commander's
   last attitude) → `Commander.on_trajectory_setpoint`, or `Commander.reject_input` with the reason.
-- SET_ATTITUDE_TARGET → `AttitudeSetpoint` → `Commander.on_attitude_setpoint` (refused there, with a reason).
+- SET_ATTITUDE_TARGET → `AttitudeSetpoint` → `Commander.on_attitude_setpoint` (attitude offboard,
+  fcu/commander/attitude_offboard.py), or `Commander.reject_input` with the reason.
 - COMMAND_LONG / COMMAND_INT → `VehicleCommand`, routed by the one table `LINK_COMMANDS`: those the link
   answers (streams.py `Streams.link_command`), every other one `Commander.handle_command`.
 - SET_MODE → `Commander.handle_set_mode` (not ACKed, as PX4; clients confirm via HEARTBEAT).
@@ -106,7 +107,8 @@ def deliver_setpoint(commander, now: float, msg, attitude=None) -> SetpointDecod
 
 
 def deliver_attitude_target(commander, now: float, msg) -> SetpointDecode:
-    """SET_ATTITUDE_TARGET → the commander (which refuses it with a reason: positions only here)."""
+    """SET_ATTITUDE_TARGET → the commander's attitude offboard, or its refusal's reason (counted with the
+    commander's own refusals in `attitude_offboard.refused`)."""
     try:
         dec = decode_attitude_target(msg, commander.sysid, commander.compid)
     except (TypeError, ValueError) as e:
@@ -114,6 +116,7 @@ def deliver_attitude_target(commander, now: float, msg) -> SetpointDecode:
     if dec.ignored:
         return dec
     if not dec.accepted:
+        commander.attitude_offboard.refused += 1
         commander.reject_input(now, dec.reason)
         return dec
     return commander.on_attitude_setpoint(now, dec.setpoint)
@@ -166,7 +169,7 @@ class Receiver:
             deliver_setpoint(cmdr, t, msg)
             streams.flush_texts()
         elif mid == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            deliver_attitude_target(cmdr, t, msg)  # refused with a reason (MAVSDK set_attitude*)
+            deliver_attitude_target(cmdr, t, msg)  # MAVSDK set_attitude / set_attitude_rate
             streams.flush_texts()
         elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
             self._command(link, vehicle_command(msg), addr, t)

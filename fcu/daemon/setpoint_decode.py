@@ -145,7 +145,7 @@ def decode_position_target_local_ned(msg, current_yaw: float | None = None, curr
 
 def decode_attitude_target(msg, sysid: int = 1, compid: int = 1) -> SetpointDecode:
     """Decode SET_ATTITUDE_TARGET as PX4 does (mavlink_receiver.cpp `handle_message_set_attitude_target`;
-    ATTITUDE_TARGET_TYPEMASK of common.xml); the commander does not fly it.
+    ATTITUDE_TARGET_TYPEMASK of common.xml); the commander flies it (fcu/commander/attitude_offboard.py).
 
     attitude = !(mask & 128); body_rates = !(mask & 1) && !(mask & 2). Neither → rejected (PX4 drops
     it silently; we give a reason). Thrust: THRUST_BODY_SET → thrust_body[], else unless
