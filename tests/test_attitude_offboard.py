@@ -228,6 +228,9 @@ def test_switching_back_to_positions_is_smooth(flown):
     assert abs(o1.tracking.f - o0.tracking.f) < 0.02 * o0.tracking.f, (o0.tracking.f, o1.tracking.f)
     b3_before, b3_after = (tuple(r[2] for r in o.tracking.Rd) for o in (o0, o1))
     assert math.degrees(math.acos(min(1.0, sum(a * b for a, b in zip(b3_before, b3_after))))) < 1.0
+    u = [o.mix.commands for _, o, _ in before] + [o.mix.commands for _, _, o, _ in after]
+    du = [max(abs(a - b) for a, b in zip(u1, u0)) for u0, u1 in zip(u, u[1:])]
+    assert max(du) < 0.02, max(du)  # per 2 ms step; the 10° roll step moves them by 0.094 in one
     w0 = max(abs(c) for c in before[-1][2].body_rates)
     w1 = max(abs(c) for c in after[0][3].body_rates)
     assert w0 < 0.01 and w1 < 0.01, (w0, w1)  # no kick at the switch: the body rates go on from ~0
@@ -250,7 +253,7 @@ def test_losing_the_attitude_stream_holds_braking_from_the_vehicle():
     i = next(k for k, (_, tick, _, _) in enumerate(f.log) if tick.nav_state == NavState.AUTO_LOITER)
     s_prev, r = f.log[i - 1][3], f.log[i][1].sample
     assert math.dist(r.x, s_prev.position) < 0.02 and math.dist(r.v, s_prev.velocity) < 0.05
-    f.run(4.0)
+    f.run(2.5)
     assert max(abs(c) for c in f.loop.truth.velocity) < 0.2  # stopped
 
 
@@ -261,7 +264,7 @@ def test_a_fence_breach_in_attitude_flight_takes_the_fence_action():
     q = quat_rpy(math.radians(15.0), 0.0, 0.0)  # roll right: accelerates east, towards the fence at 3 m
     tilt_thrust = f.hover / math.cos(math.radians(15.0))
     f.stream = lambda t: att_msg(q, tilt_thrust)
-    f.run(6.0)
+    f.run(3.0)
     assert f.cmd.nav_state == NavState.AUTO_LOITER
     assert any(t.startswith("Geofence") and "holding" in t for t in f.texts())
     east = max(s.position[1] for _, _, _, s in f.log)
