@@ -28,6 +28,8 @@ MARKERS = {
                 "<!-- END GENERATED: streams -->"),
     "missions": ("<!-- BEGIN GENERATED: missions (python -m fcu.daemon.protocol_docs) -->",
                  "<!-- END GENERATED: missions -->"),
+    "attitude": ("<!-- BEGIN GENERATED: attitude (python -m fcu.daemon.protocol_docs) -->",
+                 "<!-- END GENERATED: attitude -->"),
 }
 
 
@@ -119,13 +121,82 @@ def mission_table() -> str:
     return "\n".join(rows)
 
 
+# SET_ATTITUDE_TARGET samples: (type_mask, q, body rates, thrust, thrust_body, who sends it). The table says what the
+# fcu's decode (setpoint_decode.decode_attitude_target) and attitude offboard (fcu/commander/attitude_offboard.py) make
+# of each one, by running them.
+_NAN = float("nan")
+_LEVEL = (1.0, 0.0, 0.0, 0.0)
+_ATTITUDE_SAMPLES = (
+    (7, _LEVEL, (0.0, 0.0, 0.0), 0.5, None, "MAVSDK `set_attitude`"),
+    (3, _LEVEL, (0.0, 0.0, 0.3), 0.5, None, ""),
+    (0, _LEVEL, (0.1, 0.2, 0.3), 0.5, None, ""),
+    (128, _LEVEL, (0.1, 0.2, 0.3), 0.5, None, "MAVSDK `set_attitude_rate`"),
+    (7 | 64, _LEVEL, (0.0, 0.0, 0.0), 0.5, None, ""),
+    (7 | 32, _LEVEL, (0.0, 0.0, 0.0), 0.0, (0.0, 0.0, -0.4), ""),
+    (128 | 1, _LEVEL, (0.1, 0.2, 0.3), 0.5, None, ""),
+    (255, _LEVEL, (0.0, 0.0, 0.0), 0.5, None, ""),
+    (7, (_NAN, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, None, "NaN quaternion"),
+    (7, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, None, "zero quaternion"),
+    (7, _LEVEL, (0.0, 0.0, 0.0), 1e38, None, ""),
+    (7, _LEVEL, (0.0, 0.0, 0.0), -1.0, None, ""),
+)
+
+
+def _bits(mask: int) -> str:
+    names = [(1, "ROLL_RATE"), (2, "PITCH_RATE"), (4, "YAW_RATE"), (32, "THRUST_BODY_SET"), (64, "THROTTLE"),
+             (128, "ATTITUDE")]
+    got = [n + ("" if b == 32 else " ignored") for b, n in names if mask & b]
+    return ", ".join(got) if got else "none"
+
+
+def _num_text(v) -> str:
+    return "NaN" if v != v else f"{v:g}"
+
+
+def attitude_table() -> str:
+    """Markdown table: sample SET_ATTITUDE_TARGET messages and what the fcu flies (or why it refuses them)."""
+    from fcu.commander.attitude_offboard import AttitudeOffboard
+    from .setpoint_decode import decode_attitude_target
+    rows = ["| type_mask | bits set | q (w, x, y, z) | body rates (rad/s) | thrust | example | the fcu |",
+            "|---:|---|---|---|---|---|---|"]
+    ident = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    for mask, q, rates, thrust, tb, who in _ATTITUDE_SAMPLES:
+        msg = dict(target_system=1, target_component=1, type_mask=mask, q=q, body_roll_rate=rates[0],
+                   body_pitch_rate=rates[1], body_yaw_rate=rates[2], thrust=thrust)
+        if tb is not None:
+            msg["thrust_body"] = tb
+        dec = decode_attitude_target(msg)
+        if not dec.accepted:
+            what = f"refused: \"{dec.reason}\""
+        else:
+            att = AttitudeOffboard()
+            why = att.accept(0.0, dec.setpoint, ident)
+            if why is not None:
+                what = f"refused: \"{why}\""
+            else:
+                ref = att.setpoint
+                src = "q_d" if dec.setpoint.attitude else "the attitude being tracked (the vehicle's at first)"
+                if ref.body_rates is not None:
+                    ff = "Ω_d = (" + ", ".join(f"{c:g}" for c in ref.body_rates) + ") body, R_d turning with it"
+                elif ref.yaw_rate:
+                    ff = f"yaw rate {ref.yaw_rate:g} about world z (PX4's yaw_sp_move_rate)"
+                else:
+                    ff = "Ω_d = 0"
+                what = f"flown: R_d from {src}; {ff}; thrust t = {ref.thrust_norm:g}"
+        qs = ", ".join(_num_text(c) for c in q)
+        rs = ", ".join(_num_text(c) for c in rates)
+        th = _num_text(thrust) if tb is None else "thrust_body " + ", ".join(_num_text(c) for c in tb)
+        rows.append(f"| {mask} | {_bits(mask)} | {qs} | {rs} | {th} | {who} | {what} |")
+    return "\n".join(rows)
+
+
 def blocks(cfg=None) -> dict:
     """{"params": ..., "streams": ...}: each block with its begin/end markers, for the default config."""
     if cfg is None:
         from geoadapt.config import default_config
         cfg = default_config()
     tables = {"params": param_table(build_param_store(cfg, sysid=1)), "streams": stream_table(*link_rates(cfg)),
-              "missions": mission_table()}
+              "missions": mission_table(), "attitude": attitude_table()}
     return {k: f"{MARKERS[k][0]}\n{tables[k]}\n{MARKERS[k][1]}" for k in MARKERS}
 
 
