@@ -254,3 +254,32 @@ def test_fcu_exits_cleanly_and_counts_attitude_setpoints(rig, pymavlink_flight):
     took = int(line.split("attitude_setpoints=")[1].split()[0])
     refused = int(line.split("attitude_refused=")[1].split()[0])
     assert took > 100 and refused >= 4, line
+
+
+def test_the_estimator_health_monitor_holds_in_attitude_flight():
+    """An inertia gain far too high (γ_J = 1000) on an exciting attitude flight (10° roll, turning at 1 rad/s with
+    the yaw-rate feed-forward) drives Σ̂ onto its eigenvalue bounds: the health monitor trips as in the position mode
+    (the failsafe STATUSTEXT, adaptation stopped, the estimate put back), and the flight goes on in OFFBOARD."""
+    cfg = load_config(DEFAULT, OVERRIDES)
+    hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+    tilt = math.radians(10.0)
+    with Daemons(config=DEFAULT, overrides=OVERRIDES + ["fcu.adaptation.gamma_inertia=1000"]) as d:
+        c = OffboardClient(offboard_url(d.instance))
+        try:
+            c.wait_vehicle(20)
+            attitude_sender(c)
+            c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
+            c.pump(0.1)
+            c.set_mode("OFFBOARD")
+            c.arm()
+            fly_until(c, c.vehicle_time_s + 0.3)
+            c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, 0.0), thrust=hover / math.cos(tilt), mask=3,
+                                          rates=(0.0, 0.0, 1.0)), rate_hz=50.0)
+            fly_until(c, c.vehicle_time_s + 2.0)
+            texts, mode = list(c.statustext), c.mode
+        finally:
+            c.close()
+        log = d.log("fcu")
+    assert mode == "OFFBOARD", texts
+    assert any(t.startswith("Failsafe: estimator unhealthy, adaptation stopped") for t in texts), texts
+    assert "estimator health monitor tripped" in log and "inertia estimate clipped" in log, log[-2000:]

@@ -205,13 +205,32 @@ def test_a_10_degree_roll_step_is_tracked_within_2_degrees_after_1_s(flown):
     assert after < 2.0, after
 
 
-def test_mass_frozen_inertia_adapting_during_attitude_flight(flown):
+def test_mass_frozen_during_attitude_flight(flown):
     f = flown["f"]
     outs = [o for t, tick, o, _ in f.log if tick.attitude is not None and o is not None]
     assert len(outs) > 1500 and all(o.m_hat == flown["m0"] for o in outs)  # bit for bit
-    S = [o.J_hat for o in outs]
-    assert S[-1] != S[0]  # the inertia block ran
     assert np.all(np.linalg.eigvalsh(np.array(f.loop.ctrl.law.Sigma_hat)) > 0)
+
+
+def test_the_inertia_block_adapts_on_a_turning_attitude_while_the_mass_stays():
+    """A held roll step carries no information for Ĵ (Ω_d = 0, so α = 0, and Z = Yᵀe2 vanishes for a rotation about
+    one axis); a tilted attitude turning with the yaw-rate feed-forward does. Measured: max |ΔĴ_ij| 1.5e-5 kg·m² in 2 s at
+    γ_J = 1 (the seed's), m̂ bit-identical."""
+    f = airborne_in_attitude(Flight())
+    f.run(0.5)
+    J0, m0 = np.array(f.loop.ctrl.law.J_hat), f.loop.ctrl.law.m_hat
+    tilt, t0 = math.radians(10.0), f.loop.t
+    # the client turns its attitude at 1 rad/s and says so with the yaw rate (PX4 reads q_d as given each time)
+    f.stream = lambda t: att_msg(quat_rpy(tilt, 0.0, t - t0), f.hover / math.cos(tilt), mask=3, rates=(0.0, 0.0, 1.0))
+    f.run(2.0)
+    assert f.cmd.nav_state == NavState.OFFBOARD
+    dJ = np.abs(np.array(f.loop.ctrl.law.J_hat) - J0).max()
+    assert dJ > 1e-6, dJ  # measured 1.5e-5; a block that does not run leaves Ĵ exactly (to 1e-17) where it was
+    assert f.loop.ctrl.law.m_hat == m0
+    psi = [math.atan2(2 * (s.attitude[0] * s.attitude[3] + s.attitude[1] * s.attitude[2]),
+                      1 - 2 * (s.attitude[2] ** 2 + s.attitude[3] ** 2)) for *_, s in f.log[-500:]]
+    turned = sum(abs(math.remainder(b - a, 2 * math.pi)) for a, b in zip(psi, psi[1:]))
+    assert turned == pytest.approx(1.0, rel=0.1)  # 1 rad/s over the last second: the feed-forward was flown
 
 
 def test_switching_back_to_positions_is_smooth(flown):
