@@ -125,6 +125,8 @@ def pymavlink_flight(rig):
         c.set_mode("OFFBOARD")  # accepted: the attitude stream is the offboard signal
         c.arm()
         t_arm = c.vehicle_time_s
+        fly_until(c, t_arm + 0.3)
+        m_arm = c.estimate.get("m_hat")  # NAMED_VALUE_FLOAT, 10 Hz
         fly_until(c, t_arm + 2.0)
         q_roll = quat_rpy(math.radians(10.0), 0.0, 0.0)
         t_step = c.vehicle_time_s
@@ -132,6 +134,7 @@ def pymavlink_flight(rig):
         fly_until(c, t_step + 1.5)
         here = c.position
         t_switch = c.vehicle_time_s
+        m_switch = c.estimate.get("m_hat")
         c.start_stream(lambda t: dict(position=here, yaw=0.0), rate_hz=50.0)
         fly_until(c, t_switch + 2.0)
         mode, texts = c.mode, list(c.statustext)
@@ -149,7 +152,8 @@ def pymavlink_flight(rig):
         fly_until(c, t_switch + 6.0)
         return dict(t_arm=t_arm, t_step=t_step, q_roll=q_roll, t_switch=t_switch, here=here, mode=mode, texts=texts,
                     t_end=t_end, bad_texts=bad_texts, bad_mode=bad_mode, t_bad_end=t_bad_end,
-                    end_mode=c.mode, t_final=c.vehicle_time_s)
+                    end_mode=c.mode, t_final=c.vehicle_time_s, m_arm=m_arm, m_switch=m_switch,
+                    m_final=c.estimate.get("m_hat"))
     finally:
         c.close()
 
@@ -173,6 +177,16 @@ def test_pymavlink_10_degree_roll_step_tracked_within_2_degrees_after_1_s(rig, p
     assert max(e for dt, e in err if dt < 0.05) > 9.0  # it was level: a real step
     late = [e for dt, e in err if dt >= 1.0]
     assert len(late) > 100 and max(late) < 2.0, max(late)
+
+
+def test_the_mass_estimate_is_frozen_in_attitude_flight_and_adapts_again_after(rig, pymavlink_flight):
+    """m̂ as the fcu reports it (NAMED_VALUE_FLOAT m_hat): the seed's initial 3.6 kg all through the attitude flight
+    (the vehicle is 4 kg: a position error would have moved it), then, with the same law in the position mode, on
+    its way to 4 kg."""
+    f = pymavlink_flight
+    m0 = rig["cfg"]["fcu.initial_estimate.mass"]
+    assert f["m_arm"] == pytest.approx(m0, abs=1e-6) and f["m_switch"] == pytest.approx(m0, abs=1e-6), f
+    assert f["m_final"] > m0 + 0.01, f
 
 
 def test_pymavlink_switch_back_to_a_position_setpoint_is_smooth(rig, pymavlink_flight):
