@@ -297,3 +297,40 @@ def test_the_estimator_health_monitor_holds_in_attitude_flight():
     assert mode == "OFFBOARD", texts
     assert any(t.startswith("Failsafe: estimator unhealthy, adaptation stopped") for t in texts), texts
     assert "estimator health monitor tripped" in log and "inertia estimate clipped" in log, log[-2000:]
+
+
+def test_a_fence_breach_in_attitude_flight_takes_the_fence_action():
+    """A 15° roll towards a fence 3 m east (fcu.geofence.box_max): the breach monitor predicts the stop from the
+    vehicle's own motion, takes GF_ACTION (Hold) and the vehicle, from the plant's truth, stays inside."""
+    cfg = load_config(DEFAULT, OVERRIDES)
+    hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+    tilt = math.radians(15.0)
+    fence = ["fcu.geofence.box_min=[-50.0, -50.0, -30.0]", "fcu.geofence.box_max=[50.0, 3.0, 0.5]"]
+    with Daemons(config=DEFAULT, overrides=OVERRIDES + fence) as d:
+        from geoadapt.telemetry.session import open_session, tool_config
+        session = open_session(tool_config(d.instance), timeout=20)
+        assert session is not None
+        truth = Truth(session, d.instance)
+        c = OffboardClient(offboard_url(d.instance))
+        try:
+            c.wait_vehicle(20)
+            attitude_sender(c)
+            c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
+            c.pump(0.1)
+            c.set_mode("OFFBOARD")
+            c.arm()
+            t0 = c.vehicle_time_s
+            c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, 0.0), thrust=hover / math.cos(tilt)), rate_hz=50.0)
+            fly_until(c, t0 + 4.0)
+            texts, mode = list(c.statustext), c.mode
+            truth.update()
+        finally:
+            c.close()
+            truth.close()
+            session.close()
+    assert mode == "AUTO.LOITER", texts
+    assert "Geofence: east fence (3 m east) breach predicted, holding" in "".join(texts), texts  # 50-char chunks
+    tr = truth.between(t0, t0 + 4.0)
+    east = max(p[1] for _, p, _, _, _ in tr)
+    assert len(tr) > 1000 and 1.0 < east < 3.0, east  # it did fly towards the fence, and stopped inside
+    assert max(abs(c) for c in tr[-1][2]) < 0.3  # held
