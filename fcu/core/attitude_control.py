@@ -9,22 +9,25 @@ exponentially stable for Ψ(R(0), R_d(0)) < 2 and a bounded initial e_Ω). Here,
     e_R = ½ (R_dᵀ R − Rᵀ R_d)^∨,  e_Ω = Ω − Rᵀ R_d Ω_d                               (eqs 3, 4)
     α   = Ω̂ Rᵀ R_d Ω_d − Rᵀ R_d Ω̇_d                                                 (below eq 29)
     M   = −k_R e_R − k_Ω e_Ω + Ω × ĴΩ − Ĵ α                                          (eq 18)
-    f   = t · n · T_max      (t = SET_ATTITUDE_TARGET's normalised thrust, n = 4 rotors)
+    f   = t · n · T_max      (t = SET_ATTITUDE_TARGET's normalised thrust, n = 4 rotors; `collective_thrust`)
 
 Adaptation: eq 33 splits into the translational term e1·m̃(ẍ_d − g e3) and the rotational term e2·YJ̃. Without a
 position reference there is no e1 (eq 35: e_x, e_v do not exist), so the mass block is frozen, and the inertia
 block runs exactly as in the position mode: e2 = e_Ω + c2 e_R (eq 36), Z = Yᵀe2 (eq 38), B3 from Z (eq 38),
-dΣ̂/dt = −γ_J Σ̂ B3 Σ̂ (eq 40, E11). With V̂_R = V2 + D_Σ/γ_J (eqs 20, 21 restricted to rotation) this cancels the
+dΣ̂/dt = −γ_J Σ̂ B3 Σ̂ (eq 40, E11), with the step-size rule and the anti-windup skip of fcu/core/controller.py. With V̂_R = V2 + D_Σ/γ_J (eqs 20, 21 restricted to rotation) this cancels the
 e2·YJ̃ term and V̂̇_R = V̇2 (eq 32, with C(R_dᵀR), E9), ≤ 0 for small c2 as in Lee's proof: the same argument the
 seed makes for eq 39, rotation only. `freeze_mass_update` is how the law is called with its mass block frozen
 (fcu/core/adaptive_law.py is left as it is; see the function).
 
 The setpoint (PX4 mavlink_receiver handle_message_set_attitude_target, mc_att_control):
 - q_d (w-x-y-z, body FRD → NED, i.e. R_d = quat_to_R(q_d));
-- with an attitude, PX4 ignores the roll/pitch rates; the yaw rate (unless ignored) is a feed-forward about the
-  world z axis (PX4's yaw_sp_move_rate, added as q⁻¹·ψ̇ e3 to the rate setpoint). Here it is Lee's Ω_d =
-  ψ̇ R_dᵀ e3, and R_d turns with it between two setpoints, R_d(t) = Rz(ψ̇ (t − t_k)) R_d(t_k), so that
-  Ṙ_d = R_d Ω̂_d holds (our addition: PX4 keeps q_d until the next message); Ω̇_d = 0;
+- with an attitude and the yaw rate only, the yaw rate is a feed-forward about the world z axis (PX4's
+  yaw_sp_move_rate, added as q⁻¹·ψ̇ e3 to the rate setpoint). Here it is Lee's Ω_d = ψ̇ R_dᵀ e3, and R_d turns
+  with it between two setpoints, R_d(t) = Rz(ψ̇ (t − t_k)) R_d(t_k), so that Ṙ_d = R_d Ω̂_d holds (our addition:
+  PX4 keeps q_d until the next message); Ω̇_d = 0;
+- with an attitude and the roll and pitch rates too (PX4 drops those), the rates (p, q, r) are a body
+  feed-forward Ω_d, R_d(t) = R_d(t_k) exp(Ω̂_d (t − t_k)); body rates without an attitude continue from the
+  attitude being tracked the same way (our version of PX4's rate mode);
 - thrust: `thrust_body` z (THRUST_BODY_SET) or −thrust, normalised: PX4 mixes it per motor before its thrust
   curve (THR_MDL_FAC), i.e. as a fraction of the rotors' full thrust; clamped to [0, 1] (non-reversible motors).
 
