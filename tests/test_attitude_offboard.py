@@ -289,3 +289,20 @@ def test_a_fence_breach_in_attitude_flight_takes_the_fence_action():
     east = max(s.position[1] for _, _, _, s in f.log)
     assert east < 3.0, east  # predicted from the vehicle's own motion: it stopped inside
     assert f.cmd.failsafe.geofence
+
+
+def test_body_rate_setpoints_turn_the_tracked_attitude():
+    """MAVSDK's set_attitude_rate (type_mask 128): R_d continues from the attitude being tracked, turned by the rates;
+    0.4 rad/s of roll for 0.5 s, then zero rates: the vehicle rolls 0.2 rad and holds it (plant truth)."""
+    f = airborne_in_attitude(Flight())
+    f.run(0.3)
+    f.stream = lambda t: att_msg((1.0, 0.0, 0.0, 0.0), f.hover, mask=128, rates=(0.4, 0.0, 0.0))
+    f.run(0.5)
+    f.stream = lambda t: att_msg((1.0, 0.0, 0.0, 0.0), f.hover, mask=128, rates=(0.0, 0.0, 0.0))
+    f.run(1.0)
+    assert f.cmd.nav_state == NavState.OFFBOARD
+    s = f.loop.truth
+    q = s.attitude
+    roll = math.atan2(2 * (q[0] * q[1] + q[2] * q[3]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    assert roll == pytest.approx(0.2, abs=0.02), roll  # 20 ms steps of held rates: the integral of what was asked
+    assert max(abs(c) for c in s.body_rates) < 0.02

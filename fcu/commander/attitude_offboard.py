@@ -75,7 +75,7 @@ class AttitudeOffboard:
         self.setpoint = None  # AttitudeSetpointRef, from its arrival time
         self.accepted = 0
         self.refused = 0
-        self._Rd_now = None  # R_d sampled at the last target(), for body-rate-only setpoints
+        self._Rd_now = None  # R_d sampled at the last target(): set while the setpoint is flown
 
     def accept(self, now: float, sp, vehicle_R=None) -> str | None:
         """A decoded SET_ATTITUDE_TARGET at vehicle time `now`: None if taken (attitude now the flown type), else the
@@ -87,7 +87,10 @@ class AttitudeOffboard:
         if why is not None:
             self.refused += 1
             return why
-        Rd_now = self._Rd_now if (self.active and self._Rd_now is not None) else vehicle_R
+        # body rates alone continue from the R_d being flown, at `now` (not at the last tick: a 20 ms stream would
+        # lose a control step of turning per message), or, when none is flown, from the vehicle's attitude
+        flown = self.active and self._Rd_now is not None and self.setpoint is not None
+        Rd_now = self.setpoint.sample(now).Rd if flown else vehicle_R
         self.setpoint = attitude_setpoint_from_decode(now, sp, Rd_now)
         self.active = True
         self.accepted += 1
