@@ -229,6 +229,7 @@ def test_bad_attitude_input_is_refused_and_the_flight_goes_on(rig, pymavlink_fli
 
 def test_mavsdk_set_attitude_then_start_flies_a_roll_step(rig, pymavlink_flight):
     from mavsdk.asyncio.plugins.offboard import Attitude
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
     from test_mavsdk import run_with
     hover, truth = rig["hover"], rig["truth"]
 
@@ -238,7 +239,7 @@ def test_mavsdk_set_attitude_then_start_flies_a_roll_step(rig, pymavlink_flight)
         if not await v.tel.armed():
             await v.act.arm()
         await v.off.start()  # DO_SET_MODE OFFBOARD: accepted on the attitude stream
-        await v.wait_mode(__import__("mavsdk.asyncio.plugins.telemetry", fromlist=["FlightMode"]).FlightMode.OFFBOARD)
+        await v.wait_mode(FlightMode.OFFBOARD)
         await asyncio.sleep(1.0)
         t0 = (await v.tel.attitude_quaternion()).timestamp_us * 1e-6
         await v.off.set_attitude(Attitude(10.0, 0.0, 0.0, hover))

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 
-from fcu.core.attitude_control import AttitudeSetpointRef, attitude_setpoint_from_decode
+from fcu.core.attitude_control import attitude_setpoint_from_decode
 
 from .reference_model import BlendedReference
 
