@@ -272,13 +272,16 @@ def test_fcu_exits_cleanly_and_counts_attitude_setpoints(rig, pymavlink_flight):
 
 
 def test_the_estimator_health_monitor_holds_in_attitude_flight():
-    """An inertia gain far too high (γ_J = 1000) on an exciting attitude flight (10° roll, turning at 1 rad/s with
-    the yaw-rate feed-forward) drives Σ̂ onto its eigenvalue bounds: the health monitor trips as in the position mode
-    (the failsafe STATUSTEXT, adaptation stopped, the estimate put back), and the flight goes on in OFFBOARD."""
+    """Σ̂'s eigenvalue bounds set tight around the initial estimate (fcu.adaptation.inertia_eig_bounds: the true
+    vehicle's Σ lies outside them) and γ_J = 100, on an attitude that excites the inertia block (10° of roll turning
+    at 1 rad/s, the yaw-rate feed-forward with it): Σ̂ reaches a bound (in process: 0.4 s after the turn starts) and
+    the health monitor trips as in the position mode (the failsafe STATUSTEXT, adaptation stopped, the estimate put
+    back); the flight goes on in OFFBOARD."""
     cfg = load_config(DEFAULT, OVERRIDES)
     hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
     tilt = math.radians(10.0)
-    with Daemons(config=DEFAULT, overrides=OVERRIDES + ["fcu.adaptation.gamma_inertia=1000"]) as d:
+    est = ["fcu.adaptation.gamma_inertia=100", "fcu.adaptation.inertia_eig_bounds=[0.0049, 0.0651]"]
+    with Daemons(config=DEFAULT, overrides=OVERRIDES + est) as d:
         c = OffboardClient(offboard_url(d.instance))
         try:
             c.wait_vehicle(20)
@@ -288,15 +291,15 @@ def test_the_estimator_health_monitor_holds_in_attitude_flight():
             c.set_mode("OFFBOARD")
             c.arm()
             fly_until(c, c.vehicle_time_s + 0.3)
-            c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, 0.0), thrust=hover / math.cos(tilt), mask=3,
-                                          rates=(0.0, 0.0, 1.0)), rate_hz=50.0)
+            c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, t), thrust=hover / math.cos(tilt), mask=3,
+                                          rates=(0.0, 0.0, 1.0)), rate_hz=50.0, t0_s=c.vehicle_time_s)
             fly_until(c, c.vehicle_time_s + 2.0)
             texts, mode = list(c.statustext), c.mode
         finally:
             c.close()
         log = d.log("fcu")
     assert mode == "OFFBOARD", texts
-    assert any(t.startswith("Failsafe: estimator unhealthy, adaptation stopped") for t in texts), texts
+    assert "Failsafe: estimator unhealthy, adaptation stopped" in "".join(texts), texts  # 50-character chunks
     assert "estimator health monitor tripped" in log and "inertia estimate clipped" in log, log[-2000:]
 
 
