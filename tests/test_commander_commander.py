@@ -230,7 +230,7 @@ def test_prestreaming_refreshes_but_does_not_move(cmd):
 
 
 @pytest.mark.parametrize("params, why", [((1.0, 1.0, 0.0), "MANUAL"), ((1.0, 4.0, 7.0), "Unsupported auto mode"),
-                                         ((1.0, 4.0, 4.0), "MISSION"), ((1.0, 2.0, 0.0), "ALTCTL")])
+                                         ((1.0, 2.0, 0.0), "ALTCTL")])
 def test_unsupported_modes_rejected(cmd, params, why):
     Vehicle(cmd)
     res = command(cmd, 0.0, SET_MODE, *params)

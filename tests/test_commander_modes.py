@@ -76,7 +76,9 @@ def test_unsupported_and_invalid_requests():
     bad_sub = modes.decode_do_set_mode(1.0, 4.0, 7.0)
     assert bad_sub.nav_state is None and bad_sub.error == "Unsupported auto mode"
     mission = modes.decode_do_set_mode(1.0, 4.0, 0.0)  # AUTO with sub 0 = MISSION in PX4
-    assert mission.nav_state is None and mission.label == "AUTO.MISSION" and not mission.rtl
+    assert mission.nav_state == NavState.AUTO_MISSION and mission.label == "AUTO.MISSION" and not mission.rtl
+    assert modes.decode_do_set_mode(1.0, 4.0, 4.0).nav_state == NavState.AUTO_MISSION
+    assert modes.custom_mode(NavState.AUTO_MISSION) == (4 << 16) | (4 << 24)
     manual = modes.decode_do_set_mode(1.0, 1.0, 0.0)
     assert manual.nav_state is None and "MANUAL" in manual.error
     assert modes.decode_do_set_mode(1.0, 42.0, 0.0).nav_state is None
@@ -87,9 +89,9 @@ def test_unsupported_and_invalid_requests():
 
 
 def test_base_mode_only_path():
-    # PX4 without CUSTOM_MODE_ENABLED: MANUAL_INPUT + GUIDED → POSCTL; AUTO → MISSION (unsupported)
+    # PX4 without CUSTOM_MODE_ENABLED: MANUAL_INPUT + GUIDED → POSCTL; AUTO → MISSION
     assert modes.decode_do_set_mode(64.0 + 8.0, 0.0, 0.0).nav_state == NavState.POSCTL
-    assert modes.decode_do_set_mode(4.0, 0.0, 0.0).label == "AUTO.MISSION"
+    assert modes.decode_do_set_mode(4.0, 0.0, 0.0).nav_state == NavState.AUTO_MISSION
     assert modes.decode_do_set_mode(64.0 + 16.0, 0.0, 0.0).label == "STABILIZED"
 
 

@@ -89,18 +89,24 @@ from typing import NamedTuple
 from fcu.core.linalg import quat_to_R
 
 from . import modes
+from .auto_mission import START_DENIED_NO_MISSION, MissionMode
 from .braking import BrakeLimits, hold_plan, plan_brake, stopping_point
 from .arming import arm_check
 from .failsafe import FailsafeFlags, Failsafes
 from .geofence import Geofence, check_point, check_setpoint, combine, outside_side
 from .landed import ON_GROUND, LandDetector
+from .goto import Goto
+from .mission_params import navigator_params
 from .mission_plan import fence_from_items
 from .modes import PREVENTS_ARMING, NavState
+from .navigator import Vehicle
+from .reposition import decode_reposition
 from .params import DLL_ACTIONS, OBL_ACTIONS, ParamStore
 from .reference_model import BlendedReference, Limits, plan_land, plan_takeoff
 from .setpoint import AttitudeSetpoint, SetpointDecode, TrajectorySetpoint, yaw_from_R
 from .setpoint_reference import SetpointReference
-from .topics import (CMD_COMPONENT_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF,
+from .topics import (CMD_COMPONENT_ARM_DISARM, CMD_DO_REPOSITION, CMD_DO_SET_MODE, CMD_MISSION_START, CMD_NAV_LAND,
+                     CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF,
                      RESULT_ACCEPTED, RESULT_DENIED, RESULT_TEMPORARILY_REJECTED, RESULT_UNSUPPORTED, SEV_CRITICAL,
                      SEV_INFO, SEV_WARNING, CommandResult, VehicleCommand)
 
@@ -179,6 +185,8 @@ class Commander:
         self._landed_state = ON_GROUND
         self._home = None
         self._events = []
+        self._mission: MissionMode | None = None  # AUTO.MISSION (auto_mission.py), once attach_missions is called
+        self._goto: Goto | None = None  # a DO_REPOSITION flown in Hold (goto.py)
 
     # ---------------------------------------------------------------- public state
     @property
@@ -422,7 +430,9 @@ class Commander:
         """PX4's geofence breach check (geofence.py), every FENCE_CHECK_S while armed in OFFBOARD or Takeoff:
         the vehicle outside the box, or a moving reference that braked at the next check would stop less
         than fcu.geofence.margin inside, takes GF_ACTION (the Hold then brakes now)."""
-        if self._nav not in (NavState.OFFBOARD, NavState.AUTO_TAKEOFF) or not self._state_ok():
+        flying = (self._nav in (NavState.OFFBOARD, NavState.AUTO_TAKEOFF, NavState.AUTO_MISSION)
+                  or (self._nav == NavState.AUTO_LOITER and self._goto is not None))
+        if not flying or not self._state_ok():
             return
         fence = self.geofence
         side = outside_side(fence, self._x)
@@ -461,6 +471,31 @@ class Commander:
         self.geofence = combine(self._fence_box, plan.shapes)
         return len(plan.shapes)
 
+    def attach_missions(self, store, origin) -> None:
+        """The mission protocol's PlanStore (mission_protocol.py) and the local frame's geodetic origin (lat0, lon0,
+        alt0 AMSL): AUTO.MISSION flies the store's mission (auto_mission.py) and reports its progress there."""
+        self._mission = MissionMode(store, origin)
+        self._origin = tuple(float(c) for c in origin)
+
+    def _home_z(self) -> float:
+        return self._home[0][2] if self._home is not None else 0.0
+
+    def _mission_missing(self) -> str | None:
+        if self._mission is None:
+            return "No valid mission"
+        return self._mission.missing(self._home_z(), self.geofence)
+
+    def _ceiling_z(self) -> float:
+        """The fence ceiling (NED z; the Return never climbs above it), −inf without a fence."""
+        f = self.geofence
+        return float(f.box_min[2]) if f.enabled else -math.inf
+
+    def _vehicle(self) -> Vehicle:
+        return Vehicle(self._x, self._v, self._yaw, self._land.landed)
+
+    def _navigator_params(self):
+        return navigator_params(self.params, self._limits(), self._limits(takeoff=True), self._brake_limits())
+
     def set_estimator_fault(self, active: bool) -> None:
         """The daemon's estimator health monitor (health.py) tripped or was reset: a failsafe flag
         (HEARTBEAT CRITICAL while armed, fcu/status, SYS_STATUS); the monitor says why itself."""
@@ -492,6 +527,10 @@ class Commander:
             return self._cmd_land(now)
         if command == CMD_NAV_RETURN_TO_LAUNCH:
             return self._cmd_rtl(now)
+        if command == CMD_MISSION_START:
+            return self._cmd_mission_start(now, p)
+        if command == CMD_DO_REPOSITION:
+            return self._cmd_reposition(now, p, cmd.frame)
         return CommandResult(UNSUPPORTED)
 
     def handle_set_mode(self, now, base_mode: int, custom_mode: int) -> CommandResult:
@@ -568,6 +607,49 @@ class Commander:
     def _cmd_land(self, now) -> CommandResult:
         return self._mode_result(now, NavState.AUTO_LAND, "Landing at current position")
 
+    def _cmd_mission_start(self, now, p) -> CommandResult:
+        """MAV_CMD_MISSION_START as PX4's Commander (auto_mission.py): no valid mission → DENIED; p1 outside
+        [−1, count) → DENIED; else AUTO.MISSION and arm, TEMPORARILY_REJECTED if either is refused."""
+        why = self._mission_missing()
+        if why is not None:
+            self._say(SEV_CRITICAL, START_DENIED_NO_MISSION)
+            return CommandResult(DENIED, START_DENIED_NO_MISSION)
+        if not self._mission.first_item_ok(p[0]):
+            return CommandResult(DENIED)
+        self._mission.set_first_item(p[0])
+        why = self._request_mode(now, NavState.AUTO_MISSION) or self._arm(now)
+        if why is not None:
+            text = ("Arming denied: " + why) if self._nav == NavState.AUTO_MISSION and not self._armed else why
+            self._say(SEV_CRITICAL, text)
+            return CommandResult(TEMPORARILY_REJECTED, text)
+        return CommandResult(ACCEPTED)
+
+    def _cmd_reposition(self, now, p, frame) -> CommandResult:
+        """MAV_CMD_DO_REPOSITION (goto.py, reposition.py): the point read as PX4's navigator; refused → DENIED and
+        nothing changes; the change-mode flag → Hold; in Hold (armed) the point is flown to and held."""
+        here = self._x if self._x is not None else self._ref.sample(now).x
+        in_hold = self._nav == NavState.AUTO_LOITER
+        P = self._param
+        rep = decode_reposition(
+            p, getattr(self, "_origin", (0.0, 0.0, self.origin_alt_m)), self._home_z(), here,
+            hold_target=self._goto.target if self._goto is not None else self._ref.target,
+            stop_point=stopping_point(self._ref.state(now), self._brake_limits(), BLEND_T_MIN), frame=frame,
+            armed=self._armed, in_hold=in_hold, current_speed=self._goto.speed if self._goto is not None else None,
+            default_speed=P("MPC_XY_CRUISE"), max_speed=P("MPC_XY_VEL_MAX") if "MPC_XY_VEL_MAX" in self.params
+            else P("MPC_XY_CRUISE"), fence=self.geofence)
+        if not rep.accepted:
+            self._say(SEV_CRITICAL, rep.reason)
+            return CommandResult(DENIED, rep.reason)
+        if rep.change_mode:
+            why = self._request_mode(now, NavState.AUTO_LOITER)
+            if why is not None:
+                self._say(SEV_CRITICAL, why)
+                return CommandResult(TEMPORARILY_REJECTED, why)
+        if rep.target is not None and self._armed and self._nav == NavState.AUTO_LOITER and self._state_ok():
+            self._goto = Goto(now, self._ref, rep.target, rep.yaw, self._limits(), self._brake_limits(), rep.speed)
+            self._ref = self._goto.ref
+        return CommandResult(ACCEPTED)
+
     def _cmd_rtl(self, now) -> CommandResult:
         why = self._request_mode(now, NavState.AUTO_LAND)
         if why is not None:
@@ -588,6 +670,12 @@ class Commander:
                 self._set_nav(now, NavState.AUTO_LOITER, user=True)  # navigator: takeoff done → Hold
             if self._nav == NavState.AUTO_LAND and self._ref.kind == "land_brake" and now >= self._ref.t_end:
                 self._ref = plan_land(now, self._ref, self._param("MPC_LAND_SPEED"), self._limits())
+            if self._nav == NavState.AUTO_MISSION and self._mission.active and self._state_ok():
+                self._ref, texts = self._mission.tick(now, self._vehicle())
+                for sev, text in texts:
+                    self._say(sev, text)
+            elif self._nav == NavState.AUTO_LOITER and self._goto is not None:
+                self._ref = self._goto.update(now)
             if self.geofence.enabled and now >= self._fence_next:
                 self._fence_next = now + FENCE_CHECK_S
                 self._fence_monitor(now)
@@ -685,8 +773,11 @@ class Commander:
 
     def _arm_check(self, now) -> str | None:
         """None if arming may proceed, else the reason (arming.py: PX4's arming checks that apply here)."""
-        return arm_check(self._state_ok(), self._nav, self.offboard_signal_fresh(now), self.gcs_connected,
-                         int(self._param("NAV_DLL_ACT")))
+        why = arm_check(self._state_ok(), self._nav, self.offboard_signal_fresh(now), self.gcs_connected,
+                        int(self._param("NAV_DLL_ACT")))
+        if why is None and self._nav == NavState.AUTO_MISSION:
+            why = self._mission_missing()  # PX4's mode check: auto_mission_missing prevents arming in Mission
+        return why
 
     def _arm(self, now) -> str | None:
         """Arm if the checks pass; returns None on success, else the reason."""
@@ -707,6 +798,9 @@ class Commander:
 
     def _disarm(self, now, reason):
         self._armed = False
+        self._goto = None
+        if self._mission is not None:
+            self._mission.leave()
         self._fs.disarmed()
         self._offboard_since = None
         self._landed_since = None
@@ -717,7 +811,8 @@ class Commander:
     def _request_mode(self, now, nav) -> str | None:
         """PX4 UserModeIntention::change: always while disarmed; armed only if the mode can run."""
         if self._armed:
-            can_run = self._state_ok() and (nav != NavState.OFFBOARD or self.offboard_signal_fresh(now))
+            can_run = (self._state_ok() and (nav != NavState.OFFBOARD or self.offboard_signal_fresh(now))
+                       and (nav != NavState.AUTO_MISSION or self._mission_missing() is None))
             if not can_run:
                 return f"Switching to {nav.display_name} is currently not available"
             if nav == self._nav and not self._fs.offboard.active and nav != NavState.AUTO_TAKEOFF:
@@ -726,6 +821,9 @@ class Commander:
         return None
 
     def _set_nav(self, now, nav, user):
+        if nav != NavState.AUTO_MISSION and self._mission is not None:
+            self._mission.leave()
+        self._goto = None  # a Hold entered anew brakes and holds (a reposition is given again in Hold)
         self._nav = nav
         if user:
             self._fs.user_mode_change()  # PX4: the failsafe Holds clear on a mode change (or disarm)
@@ -746,6 +844,11 @@ class Commander:
                 self._ref = self._spref.engage(now, self._ref, self._sp, self._sp_time, self._limits())
             else:
                 self._ref = hold_plan(now, self._ref, self._limits(), self._brake_limits())
+        elif nav == NavState.AUTO_MISSION:
+            self._ref, texts = self._mission.enter(now, self._ref, self._vehicle(), self._navigator_params(),
+                                                   self._home[0], self._ceiling_z())
+            for sev, text in texts:
+                self._say(sev, text)
         elif nav == NavState.AUTO_TAKEOFF:
             self._ref = plan_takeoff(now, self._ref, self._takeoff_z(), self._limits(takeoff=True),
                                      self._takeoff_request[1])

@@ -1,7 +1,6 @@
 """PX4 parameters the mission, the geofence plan, the return and DO_REPOSITION read (issue 19). Pure data.
 
-They extend the fcu's table (fcu/commander/params.py `build_param_specs`) when the navigator is wired in:
-`build_param_specs(cfg) + list(MISSION_PARAM_SPECS)`. Defaults and ranges are PX4's (navigator_params.c,
+They are part of the fcu's table (fcu/commander/params.py `build_param_specs` appends them). Defaults and ranges are PX4's (navigator_params.c,
 mission_params.c, rtl_params.c, multicopter_position_control params), except where a comment says why not.
 """
 from __future__ import annotations

@@ -56,6 +56,7 @@ class NavState(IntEnum):
     """Supported PX4 navigation states (values = PX4 vehicle_status NAVIGATION_STATE_*)."""
 
     POSCTL = 2  # "Position": here a position hold without sticks
+    AUTO_MISSION = 3  # "Mission": the uploaded mission (auto_mission.py)
     AUTO_LOITER = 4  # "Hold"
     OFFBOARD = 14
     AUTO_TAKEOFF = 17
@@ -77,11 +78,14 @@ class NavState(IntEnum):
 
 
 _MAIN_SUB = {NavState.POSCTL: (MAIN_POSCTL, 0), NavState.AUTO_LOITER: (MAIN_AUTO, SUB_LOITER),
+             NavState.AUTO_MISSION: (MAIN_AUTO, SUB_MISSION),
              NavState.OFFBOARD: (MAIN_OFFBOARD, 0), NavState.AUTO_TAKEOFF: (MAIN_AUTO, SUB_TAKEOFF),
              NavState.AUTO_LAND: (MAIN_AUTO, SUB_LAND)}
-_LABELS = {NavState.POSCTL: "POSCTL", NavState.AUTO_LOITER: "AUTO.LOITER", NavState.OFFBOARD: "OFFBOARD",
+_LABELS = {NavState.POSCTL: "POSCTL", NavState.AUTO_LOITER: "AUTO.LOITER", NavState.AUTO_MISSION: "AUTO.MISSION",
+           NavState.OFFBOARD: "OFFBOARD",
            NavState.AUTO_TAKEOFF: "AUTO.TAKEOFF", NavState.AUTO_LAND: "AUTO.LAND"}
-_DISPLAY = {NavState.POSCTL: "Position", NavState.AUTO_LOITER: "Hold", NavState.OFFBOARD: "Offboard",
+_DISPLAY = {NavState.POSCTL: "Position", NavState.AUTO_LOITER: "Hold", NavState.AUTO_MISSION: "Mission",
+            NavState.OFFBOARD: "Offboard",
             NavState.AUTO_TAKEOFF: "Takeoff", NavState.AUTO_LAND: "Land"}
 _BY_MAIN_SUB = {v: k for k, v in _MAIN_SUB.items()}
 
@@ -197,7 +201,7 @@ def decode_do_set_mode(param1, param2, param3) -> ModeRequest:
         return decode_main_sub(main, sub)
     # base-mode flags only (PX4's fallback path)
     if base & AUTO_ENABLED:
-        return ModeRequest(None, "AUTO.MISSION", "Mode AUTO.MISSION not supported by this vehicle")
+        return ModeRequest(NavState.AUTO_MISSION, NavState.AUTO_MISSION.label)
     if base & MANUAL_INPUT_ENABLED:
         if base & GUIDED_ENABLED:
             return ModeRequest(NavState.POSCTL, NavState.POSCTL.label)

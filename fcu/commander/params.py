@@ -426,7 +426,15 @@ def build_param_specs(cfg, sysid: int = 1) -> list:
         # MAVLink identity (read-only here: the instance fixes the system id)
         _int("MAV_SYS_ID", int(sysid), 1, 250, "", "MAVLink system id", readonly=True),
         _int("MAV_TYPE", 2, 0, 255, "", "MAV_TYPE (2 = quadrotor)", readonly=True),
-    ]
+    ] + _mission_param_specs()
+
+
+def _mission_param_specs() -> list:
+    """The navigator's, the return's and DO_REPOSITION's PX4 parameters (mission_params.py, which imports this
+    module: hence the late import)."""
+    from .mission_params import MISSION_PARAM_SPECS
+
+    return list(MISSION_PARAM_SPECS)
 
 
 def build_param_store(cfg, sysid: int = 1) -> ParamStore:

@@ -13,6 +13,7 @@ only while armed, and Loiter flies there and holds. The navigator's reading, rep
 - p4 yaw (rad, as PX4 reads it; NaN keeps the heading).
 - p1 ground speed (m/s) if finite and > 0 (at most MPC_XY_VEL_MAX here), else the default cruise speed
   (MPC_XY_CRUISE) when entering Hold, or the speed already set when in Hold.
+- ±Inf in p5, p6 or p7 is refused (ours: PX4 reads it like NaN, "keep"); NaN in only one of lat/lon too.
 - The target must pass the geofence (PX4 geofence_allows_position: "Reposition is outside geofence"); PX4 then
   ignores the point after the commander already accepted the command; here the command is refused (DENIED),
   as the commander refuses a NAV_TAKEOFF outside the fence, so the client learns it at once.
@@ -50,6 +51,13 @@ def _finite(v) -> bool:
         return False
 
 
+def _infinite(v) -> bool:
+    try:
+        return math.isinf(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
 def decode_reposition(params7, origin, home_z: float, vehicle_x, hold_target=None, stop_point=None,
                       frame: int = FRAME_GLOBAL, armed: bool = True, in_hold: bool = False,
                       current_speed: float | None = None, default_speed: float = 5.0, max_speed: float = 12.0,
@@ -71,6 +79,8 @@ def decode_reposition(params7, origin, home_z: float, vehicle_x, hold_target=Non
         return Reposition(True, None, None, None, change_mode, "not armed: mode change only")
     if frame not in RELATIVE_FRAMES and frame not in (FRAME_GLOBAL, FRAME_GLOBAL_INT):
         return Reposition(False, reason=f"DO_REPOSITION: frame {frame} not supported (global frames only)")
+    if any(_infinite(c) for c in (lat, lon, alt)):  # NaN means "keep"; ±Inf is no value at all (ours: PX4 keeps)
+        return Reposition(False, reason="DO_REPOSITION: latitude/longitude/altitude infinite")
     if _finite(lat) != _finite(lon):
         return Reposition(False, reason="DO_REPOSITION: latitude and longitude must both be given or both NaN")
     if _finite(lat) and not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):

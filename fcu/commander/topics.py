@@ -22,6 +22,8 @@ CMD_NAV_RETURN_TO_LAUNCH = 20
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
 CMD_DO_SET_MODE = 176
+CMD_DO_REPOSITION = 192
+CMD_MISSION_START = 300
 CMD_COMPONENT_ARM_DISARM = 400
 
 # MAV_RESULT (common.xml) = PX4 vehicle_command_ack_s::VEHICLE_CMD_RESULT_*
@@ -48,9 +50,10 @@ class VehicleCommand(NamedTuple):
     source_component: int = 190
     target_system: int = 1
     target_component: int = 1
+    frame: int = 0  # COMMAND_INT's MAV_FRAME; COMMAND_LONG: MAV_FRAME_GLOBAL (0), as PX4's receiver sets it
 
     @classmethod
-    def of(cls, command, params7=(), source=(255, 190), target=(1, 1)) -> "VehicleCommand":
+    def of(cls, command, params7=(), source=(255, 190), target=(1, 1), frame=0) -> "VehicleCommand":
         """From loose values: params7 padded with NaN to 7; anything that is not a number reads as NaN (unused),
         as a garbage parameter must not crash the commander."""
         p = []
@@ -60,7 +63,7 @@ class VehicleCommand(NamedTuple):
             except (TypeError, ValueError):
                 p.append(math.nan)
         p += [math.nan] * (7 - len(p))
-        return cls(int(command), tuple(p), int(source[0]), int(source[1]), int(target[0]), int(target[1]))
+        return cls(int(command), tuple(p), int(source[0]), int(source[1]), int(target[0]), int(target[1]), int(frame))
 
 
 class CommandResult(NamedTuple):

@@ -156,6 +156,7 @@ class FcuApp:
         # clock (the partner retries on its own); an uploaded fence becomes part of the commander's geofence.
         self.missions = MissionManager(self.links, self.sysid, 1, self.streams,
                                        clock=lambda: time.monotonic() - self.boot_wall, on_fence=self._on_fence_plan)
+        self.commander.attach_missions(self.missions.store, self.origin)  # AUTO.MISSION flies the stored mission
         self.receiver = Receiver(self.sysid, 1, self.allowed_sysids, self.commander, self.params, self.streams,
                                  now=lambda: self.vehicle_t, datalink_clock=self._receiver_datalink_clock,
                                  timesync_ns=self._timesync_ns, snapshot=lambda: (self.state, self.last_ref), log=log,

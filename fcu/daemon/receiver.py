@@ -32,7 +32,7 @@ from fcu.commander.setpoint import SetpointDecode
 from fcu.commander.topics import RESULT_ACCEPTED, RESULT_FAILED, SEV_WARNING, VehicleCommand
 
 from . import gcs_messages as gm
-from .mission_link import MISSION_MESSAGE_IDS
+from .mission_link import MISSION_MESSAGE_IDS, command_position
 from .setpoint_decode import decode_attitude_target, decode_position_target_local_ned
 
 # The one command-routing table: the commands the link answers itself, as PX4's mavlink module does in
@@ -43,7 +43,7 @@ LINK_COMMANDS = frozenset({mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_GET_MES
                            mav.MAV_CMD_GET_HOME_POSITION})
 # Commands whose accepted outcome changes what HEARTBEAT says: a HEARTBEAT goes out at once after the ACK.
 HEARTBEAT_AFTER = frozenset({mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_NAV_TAKEOFF,
-                             mav.MAV_CMD_NAV_LAND})
+                             mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_MISSION_START, mav.MAV_CMD_DO_REPOSITION})
 
 ROUTE_IGNORE = "ignore"  # not ours (another system, or our own echo): no ACK
 ROUTE_FAILED = "failed"  # addressed wrongly for this command: ACK FAILED (PX4 evaluate_target_ok)
@@ -60,13 +60,11 @@ def command_target_ok(command: int, target_system: int, target_component: int, s
 
 
 def vehicle_command(msg) -> VehicleCommand:
-    """COMMAND_LONG or COMMAND_INT → VehicleCommand (COMMAND_INT's x, y: degE7 → degrees, as PX4's receiver)."""
-    if msg.get_msgId() == mav.MAVLINK_MSG_ID_COMMAND_INT:
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
-    else:
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+    """COMMAND_LONG or COMMAND_INT → VehicleCommand (COMMAND_INT's x, y: degE7 → degrees, INT32_MAX → NaN, and
+    its frame, as PX4's receiver; mission_link.command_position)."""
+    p, frame = command_position(msg)  # x, y INT32_MAX (unused) → NaN, and COMMAND_INT's frame (DO_REPOSITION)
     return VehicleCommand.of(msg.command, p, (msg.get_srcSystem(), msg.get_srcComponent()),
-                             (msg.target_system, msg.target_component))
+                             (msg.target_system, msg.target_component), frame)
 
 
 def route_command(cmd: VehicleCommand, sysid: int, compid: int) -> str:
