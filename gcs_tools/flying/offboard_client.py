@@ -39,6 +39,7 @@ PX4_MODES = {
     "HOLD": (4, 3),
     "AUTO.LAND": (4, 6),
     "AUTO.RTL": (4, 5),
+    "AUTO.MISSION": (4, 4),
 }
 MODE_NAMES = {(3, 0): "POSCTL", (6, 0): "OFFBOARD", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER",
               (4, 6): "AUTO.LAND", (4, 5): "AUTO.RTL", (4, 4): "AUTO.MISSION", (1, 0): "MANUAL",
