@@ -142,6 +142,9 @@ def _judge_flight(r, t0, t_done):
                   and abs(-p[2] - up) <= ALT_RAD]
         assert inside, f"waypoint {seq} never reached within {RADIUS} m by the plant's truth"
         assert inside[0] <= reached_at[seq] + 0.05, (seq, inside[0], reached_at[seq])
+        at = min(track, key=lambda s: abs(s[0] - reached_at[seq]))[1]
+        print(f"waypoint {seq}: truth entered its radius at t={inside[0]:.3f} s, MISSION_ITEM_REACHED seen at "
+              f"t={reached_at[seq]:.3f} s, {math.hypot(at[0] - n, at[1] - e):.3f} m horizontally then")
         t_prev = inside[0]
     return track
 
@@ -239,7 +242,12 @@ def test_do_reposition_in_hold_bad_points_denied_then_reached_and_held(rig):
     assert res == mav.MAV_RESULT_ACCEPTED
     t0 = c.vehicle_time_s
     r.fly_until(lambda: bool(r.track) and math.dist(r.track[-1][1], target) < 0.5, 20.0, "reposition reached")
-    c.wait_vehicle_time(c.vehicle_time_s + 2.0)
-    held = [p for t, p in r.truth()]
-    assert held and max(math.dist(p, target) for p in held) < 0.5, max(math.dist(p, target) for p in held)
+    t_in = r.track[-1][0]
+    c.wait_vehicle_time(t_in + 4.0)
+    r.truth()
+    err = max(math.dist(p, target) for t, p in r.track if t >= t_in)  # from entering 0.5 m on
+    settled = max(math.dist(p, target) for t, p in r.track if t >= t_in + 2.0)
+    assert err < 0.5, err
+    print(f"reposition: {t_in - t0:.2f} s to within 0.5 m, then within {err:.3f} m for 4 s, {settled:.4f} m over "
+          f"the last 2 s (plant truth)")
     assert c.mode == "AUTO.LOITER" and c.vehicle_time_s - t0 < 20.0
