@@ -234,7 +234,7 @@ def test_do_reposition_in_hold_bad_points_denied_then_reached_and_held(rig):
     assert moved < 0.1, moved  # nothing moved
     assert any(t.startswith("DO_REPOSITION") for t in c.statustext[n_texts:]), c.statustext[-5:]
     assert "offboard.non_finite=" in r.d.log("fcu")  # the Inf ones, counted as malformed input
-    # a global point 6.7 m away, 2 m up, as QGroundControl sends it (COMMAND_INT, degE7, AMSL altitude)
+    # a global point 7 m away (6.7 m horizontally, 2 m up), as QGroundControl sends it (COMMAND_INT, degE7, AMSL altitude)
     target = (6.0, -3.0, -5.0)
     lat, lon, amsl = ned_to_global(ORIGIN, *target)
     res = r.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_INT, -1.0, 1.0, 0.0, NAN,

@@ -87,7 +87,7 @@ def test_mavsdk_flies_a_mission_to_the_end_then_goto_location_reaches_a_global_p
                         assert best <= RADIUS, (seq, best)
                         print(f"waypoint {seq}: closest horizontal approach {best:.3f} m (plant truth)")
 
-                    # goto: a point 5 m north-west of home, 5 m above it, AMSL from the home MAVSDK got from the fcu
+                    # goto: a point 5 m from home horizontally (4 N, 3 W), 5 m above it, AMSL from the home MAVSDK got from the fcu
                     home = await v.tel.home()
                     lat, lon, _ = ned_to_global((home.latitude_deg, home.longitude_deg, home.absolute_altitude_m),
                                                 4.0, -3.0, 0.0)

@@ -87,8 +87,8 @@ MISSION_WHEN = {
     "MISSION_CURRENT": f"on every link every {mp.SLOW_RATE_S:g} s and at each change: current item, total "
                        f"({mp.UINT16_MAX} without a mission), mission_state",
     "MISSION_ITEM_REACHED": f"once per item the navigator reports reached, the last one repeated "
-                            f"{mp.REACHED_REPEATS} times at {1 / mp.SLOW_RATE_S:g} Hz (no AUTO.MISSION flight yet: "
-                            "not sent today)",
+                            f"{mp.REACHED_REPEATS} times at {1 / mp.SLOW_RATE_S:g} Hz, on every link "
+                            "(AUTO.MISSION: fcu/commander/auto_mission.py)",
     "MISSION_WRITE_PARTIAL_LIST": "ignored (PX4 has no handler)",
     "MISSION_REQUEST_PARTIAL_LIST": "ignored (PX4 has no handler)",
 }
