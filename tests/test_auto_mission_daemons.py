@@ -35,15 +35,17 @@ WPS = [(4.0, 0.0, 3.0), (4.0, 4.0, 4.0), (0.0, 4.0, 4.0), (-2.0, 2.0, 3.0), (0.0
 
 
 class Rig:
-    def __init__(self):
-        self.d = Daemons(config=DEFAULT, overrides=["plant.speed_factor=0"])
+    def __init__(self, overrides=()):
+        self.d = Daemons(config=DEFAULT, overrides=["plant.speed_factor=0", *overrides])
         self.session = self.c = None
         try:
             self.session = open_session(tool_config(self.d.instance), timeout=20)
             assert self.session is not None
             self.truth_sub = TelemetrySubscriber(self.session, f"geoadapt/{self.d.instance}/plant/truth")
+            self.inertia_sub = TelemetrySubscriber(self.session, f"geoadapt/{self.d.instance}/plant/inertia")
             self.c = Client(offboard_url(self.d.instance))
             self.c.events = []  # (vehicle t, message type, seq) of MISSION_CURRENT / MISSION_ITEM_REACHED
+            self.m_hat = []  # (vehicle t, m̂ kg) from NAMED_VALUE_FLOAT m_hat
             self.c.observers.append(self._keep)
             self.c.wait_vehicle(30)
             self.c.wait_vehicle_time(0.3)
@@ -53,6 +55,8 @@ class Rig:
             raise
 
     def _keep(self, m):
+        if m.get_type() == "NAMED_VALUE_FLOAT" and self.c.estimate.get("m_hat") is not None:
+            self.m_hat.append((self.c.vehicle_time_s, self.c.estimate["m_hat"]))
         if m.get_type() in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
             self.c.events.append((self.c.vehicle_time_s, m.get_type(), m.seq, getattr(m, "mission_state", None)))
 
@@ -62,6 +66,11 @@ class Rig:
         new = [(m["timestamp"] * 1e-6, tuple(m["position"])) for m in (dec(p) for _k, p, _rx in self.truth_sub.drain())]
         self.track += new
         return new
+
+    def true_mass(self):
+        """The plant's true mass samples since the last call: [(t s, kg)] (plant/inertia)."""
+        dec = TOPIC_TYPES["plant/inertia"].decode
+        return [(m["timestamp"] * 1e-6, m["mass"]) for m in (dec(p) for _k, p, _rx in self.inertia_sub.drain())]
 
     def target(self):
         return (1 + self.d.instance, 1)
@@ -251,3 +260,46 @@ def test_do_reposition_in_hold_bad_points_denied_then_reached_and_held(rig):
     print(f"reposition: {t_in - t0:.2f} s to within 0.5 m, then within {err:.3f} m for 4 s, {settled:.4f} m over "
           f"the last 2 s (plant truth)")
     assert c.mode == "AUTO.LOITER" and c.vehicle_time_s - t0 < 20.0
+
+
+def test_a_payload_picked_up_mid_mission_the_mass_estimate_follows():
+    """The adaptive law keeps its figures during a mission, through the daemons: a looping 4-waypoint mission
+    (DO_JUMP) from the ground, the plant's true mass grows by 25 % at t = 15 s (plant.payload_events); 15 s later
+    m̂ (NAMED_VALUE_FLOAT m_hat, the fcu's estimate) is within 1 % of the plant's mass (plant/inertia), and the
+    mission was flying all along (MISSION_ITEM_REACHED before and after the change, Mission mode, no failsafe)."""
+    t_pay = 15.0
+    r = Rig([f"plant.payload_events=[{{t_s = {t_pay}, mass_scale = 1.25, inertia_scale = 1.2}}]"])
+    try:
+        c, tgt = r.c, r.target()
+        loop = [(5.0, 0.0, 3.0), (5.0, 5.0, 4.0), (0.0, 5.0, 3.0), (0.0, 0.0, 4.0)]
+        items = []
+        for seq, (n, e, up) in enumerate(loop):
+            lat, lon, _ = ned_to_global(ORIGIN, n, e, 0.0)
+            items.append(mc.item(seq, mav.MAV_CMD_NAV_WAYPOINT, lat, lon, up, p2=1.0, target=tgt))
+        items.append(mav.MAVLink_mission_item_int_message(tgt[0], tgt[1], 4, mav.MAV_FRAME_MISSION,
+                                                          mav.MAV_CMD_DO_JUMP, 0, 1, 0.0, 50.0, 0.0, 0.0, 0, 0, 0.0,
+                                                          mav.MAV_MISSION_TYPE_MISSION))
+        ack, _req = mc.upload(c.send, c.recv, items, mav.MAV_MISSION_TYPE_MISSION, tgt)
+        assert ack is not None and ack.type == mav.MAV_MISSION_ACCEPTED
+        assert c.vehicle_time_s < 5.0  # the mission flies well before the payload comes
+        c.command(mav.MAV_CMD_MISSION_START, 0.0, 0.0)
+        c.wait_mode("AUTO.MISSION")
+        r.fly_until(lambda: c.vehicle_time_s >= t_pay + 15.0, t_pay + 20.0, "t_pay + 15 s")
+        masses = r.true_mass()
+        before = [m for t, m in masses if t < t_pay - 0.5]
+        after = [m for t, m in masses if t > t_pay + 0.5]
+        assert before and after and after[-1] == pytest.approx(1.25 * before[-1]), (before[-1:], after[-1:])
+        m_hat = [m for t, m in r.m_hat if t >= t_pay + 14.5]
+        assert m_hat, r.m_hat[-3:]
+        err = abs(m_hat[-1] - after[-1]) / after[-1]
+        before_hat = [m for t, m in r.m_hat if t_pay - 1.0 <= t < t_pay]
+        outside = [t for t, m in r.m_hat if t > t_pay and abs(m - after[-1]) / after[-1] >= 0.01]
+        print(f"payload: m_true {before[-1]:.3f} -> {after[-1]:.3f} kg; m_hat {before_hat[-1]:.3f} kg before, "
+              f"{m_hat[-1]:.4f} kg at t = {t_pay + 15:.0f} s ({100 * err:.2f} %); within 1 % from "
+              f"{(outside[-1] if outside else t_pay) - t_pay:.2f} s after the change on")
+        assert err < 0.01, (m_hat[-1], after[-1])
+        reached = [t for t, kind, _q, _s in c.events if kind == "MISSION_ITEM_REACHED"]
+        assert any(t < t_pay for t in reached) and any(t > t_pay + 10.0 for t in reached)
+        assert c.mode == "AUTO.MISSION" and not any("Failsafe" in t for t in c.statustext), c.statustext[-5:]
+    finally:
+        r.close()
