@@ -5,7 +5,6 @@ Judged from the plant's truth. The same claims through the real daemons: tests/t
 """
 import math
 
-import pytest
 
 from fcu.commander import Commander, build_param_store
 from fcu.commander import mission_items as mi

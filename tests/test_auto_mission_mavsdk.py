@@ -23,7 +23,7 @@ from geoadapt.telemetry.session import open_session, tool_config
 from geoadapt.telemetry.types import TOPIC_TYPES
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.telemetry import FlightMode
-from test_mavsdk import Vehicle, poll, run_with
+from test_mavsdk import Vehicle, run_with
 
 pytestmark = pytest.mark.integration
 
