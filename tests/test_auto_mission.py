@@ -8,6 +8,7 @@ import math
 
 from fcu.commander import Commander, build_param_store
 from fcu.commander import mission_items as mi
+from fcu.commander.geofence import Geofence
 from fcu.commander.map_projection import ned_to_global
 from fcu.commander.mission_protocol import STATE_ACTIVE, STATE_COMPLETE, PlanStore
 from fcu.commander.modes import MAIN_AUTO, SUB_LOITER, SUB_MISSION, NavState
@@ -147,3 +148,32 @@ def test_reposition_in_hold_flies_there_and_holds_and_bad_points_are_denied():
     assert r.command(CMD_DO_REPOSITION, -1.0, 1.0, 0.0, NAN, NAN, NAN, NAN).result == RESULT_ACCEPTED
     r.fly(2.0)
     assert math.dist(r.track[-1][1], target) < 0.2
+
+
+def test_a_mission_with_a_waypoint_outside_the_fence_is_refused_with_the_reason():
+    r = Rig()
+    r.cmdr.geofence = r.cmdr._fence_box = Geofence.checked(True, (-10.0, -10.0, -20.0), (10.0, 10.0, 0.5), 20.0)
+    r.store.replace(mi.TYPE_MISSION, stored(WPS[:2] + [(30.0, 0.0, 3.0)]), 1)
+    res = r.command(CMD_MISSION_START, 0.0, 0.0)
+    assert res.result == RESULT_DENIED and not r.cmdr.armed
+    assert "Geofence violation for waypoint 2" in r.texts and "Mission start denied! No valid mission" in r.texts
+    r.command(400, 1.0)
+    res = r.command(CMD_DO_SET_MODE, 1.0, MAIN_AUTO, SUB_MISSION)
+    assert res.result == RESULT_TEMPORARILY_REJECTED and r.cmdr.nav_state == NavState.AUTO_LOITER
+
+
+def test_reposition_outside_hold_without_the_mode_flag_is_ignored_with_it_switches_to_hold():
+    r = Rig()
+    r.store.replace(mi.TYPE_MISSION, stored(WPS), 1)
+    r.command(CMD_MISSION_START, 0.0, 0.0)
+    r.fly(30.0, until=lambda: 0 in r.store.reached_log)
+    target = (-3.0, -3.0, -4.0)
+    lat, lon, alt = ned_to_global(ORIGIN, *target)
+    res = r.command(CMD_DO_REPOSITION, -1.0, 0.0, 0.0, NAN, lat, lon, alt)  # no CHANGE_MODE: PX4's Loiter is off
+    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_MISSION
+    assert r.fly(30.0, until=lambda: 2 in r.store.reached_log)  # the mission goes on
+    res = r.command(CMD_DO_REPOSITION, -1.0, 1.0, 0.0, NAN, lat, lon, alt)
+    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_LOITER
+    assert r.store.progress.paused and not r.store.progress.active
+    r.fly(10.0)
+    assert math.dist(r.track[-1][1], target) < 0.05

@@ -190,8 +190,10 @@ def test_a_5_waypoint_mission_flown_by_mission_start_and_by_set_mode(rig):
     _judge_flight(r, t0, t1)
     currents = [seq for t, kind, seq, _s in c.events if kind == "MISSION_CURRENT" and t >= t0]
     assert currents == sorted(currents) and set(range(5)) <= set(currents), currents  # advancing, every item
-    r.fly_until(lambda: any(k == "MISSION_CURRENT" and s == 5 for t, k, _q, s in c.events if t > t1), 6.0,
-                f"MISSION_CURRENT mission_state COMPLETE {c.events[-8:]}")
+    end = time.monotonic() + 3.0  # MISSION_CURRENT is paced at 1 Hz of the fcu's wall clock (PX4: its own clock)
+    while not any(k == "MISSION_CURRENT" and s == 5 for t, k, _q, s in c.events if t > t1):
+        assert time.monotonic() < end, c.events[-8:]
+        c.pump(0.02)
     # it loiters at the last item, still in Mission
     c.wait_vehicle_time(c.vehicle_time_s + 1.0)
     r.truth()

@@ -89,7 +89,7 @@ from typing import NamedTuple
 from fcu.core.linalg import quat_to_R
 
 from . import modes
-from .auto_mission import START_DENIED_NO_MISSION, MissionMode
+from .auto_mission import NO_MISSION, START_DENIED_NO_MISSION, MissionMode
 from .braking import BrakeLimits, hold_plan, plan_brake, stopping_point
 from .arming import arm_check
 from .failsafe import FailsafeFlags, Failsafes
@@ -482,7 +482,7 @@ class Commander:
 
     def _mission_missing(self) -> str | None:
         if self._mission is None:
-            return "No valid mission"
+            return NO_MISSION
         return self._mission.missing(self._home_z(), self.geofence)
 
     def _ceiling_z(self) -> float:
@@ -612,6 +612,8 @@ class Commander:
         [−1, count) → DENIED; else AUTO.MISSION and arm, TEMPORARILY_REJECTED if either is refused."""
         why = self._mission_missing()
         if why is not None:
+            if why != NO_MISSION:
+                self._say(SEV_CRITICAL, why)  # the feasibility check's reason ("Geofence violation for waypoint N")
             self._say(SEV_CRITICAL, START_DENIED_NO_MISSION)
             return CommandResult(DENIED, START_DENIED_NO_MISSION)
         if not self._mission.first_item_ok(p[0]):
@@ -814,6 +816,8 @@ class Commander:
             can_run = (self._state_ok() and (nav != NavState.OFFBOARD or self.offboard_signal_fresh(now))
                        and (nav != NavState.AUTO_MISSION or self._mission_missing() is None))
             if not can_run:
+                if nav == NavState.AUTO_MISSION and self._state_ok():
+                    self._say(SEV_CRITICAL, self._mission_missing() or NO_MISSION)  # PX4's health report: why
                 return f"Switching to {nav.display_name} is currently not available"
             if nav == self._nav and not self._fs.offboard.active and nav != NavState.AUTO_TAKEOFF:
                 return None  # already there: nothing to re-plan (keeps offboard_since)
