@@ -5,6 +5,7 @@ Judged from the plant's truth. The same claims through the real daemons: tests/t
 """
 import math
 
+import pytest
 
 from fcu.commander import Commander, build_param_store
 from fcu.commander import mission_items as mi
@@ -177,3 +178,31 @@ def test_reposition_outside_hold_without_the_mode_flag_is_ignored_with_it_switch
     assert r.store.progress.paused and not r.store.progress.active
     r.fly(10.0)
     assert math.dist(r.track[-1][1], target) < 0.05
+
+
+def _item(seq, cmd, n=NAN, e=NAN, frame=FRAME_REL_INT):
+    lat, lon = (0, 0) if n != n else (int(round(c * 1e7)) for c in ned_to_global(ORIGIN, n, e, 0.0)[:2])
+    result, s = mi.parse_item(mi.MissionItem(seq, frame, cmd, 0, 1, 0.0, 0.0, 0.0, NAN, lat, lon, 0.0,
+                                             mi.TYPE_MISSION, True, 1, 1))
+    assert result == mi.ACCEPTED
+    return s
+
+
+@pytest.mark.parametrize("end", ["land", "return"])
+def test_a_mission_ending_with_land_or_return_lands_there_disarms_and_keeps_the_mass_estimate(end):
+    """The mission's land phase is detected as AUTO.LAND's (landed.py): without that the descent into the ground
+    was read by the adaptive law as a light vehicle (m̂ fell from 4.0 to 3.14 kg before touch-down was seen)."""
+    r = Rig()
+    r.params.set_value("COM_DISARM_LAND", 1.0)
+    r.params.set_value("RTL_RETURN_ALT", 6.0)
+    r.params.set_value("RTL_DESCEND_ALT", 3.0)
+    last = _item(2, mi.NAV_LAND, 0.0, 4.0) if end == "land" else _item(2, mi.NAV_RETURN_TO_LAUNCH, frame=2)
+    r.store.replace(mi.TYPE_MISSION, stored([(4.0, 0.0, 3.0), (4.0, 4.0, 4.0)]) + [last], 1)
+    assert r.command(CMD_MISSION_START, 0.0, 0.0).result == RESULT_ACCEPTED
+    assert r.fly(60.0, until=lambda: not r.cmdr.armed), r.texts
+    x = r.track[-1][1]
+    where = (0.0, 4.0) if end == "land" else (0.0, 0.0)  # the land point, or home
+    assert math.hypot(x[0] - where[0], x[1] - where[1]) < 0.2 and abs(x[2]) < 0.05, x
+    assert r.store.reached_log == [0, 1, 2] and r.store.progress.finished
+    assert "Mission finished, landed" in r.texts and "Disarmed by landing" in r.texts
+    assert abs(r.loop.ctrl.law.m_hat - r.loop.plant.params.mass) / r.loop.plant.params.mass < 0.01

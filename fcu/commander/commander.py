@@ -687,7 +687,10 @@ class Commander:
                 self._ref = BlendedReference.rest(now, self._x, self._yaw)
         sample = self._ref.sample(now)
         if self._x is not None and not self._fs.state.active:
-            self._landed_state = self._land.update(now, self._armed, self._nav, self._x[2], self._v[2], thrust,
+            # a mission's land phase is landed like AUTO.LAND (its reference-below rule, LANDING state)
+            land_nav = (NavState.AUTO_LAND if self._nav == NavState.AUTO_MISSION and self._ref.kind == "land"
+                        else self._nav)
+            self._landed_state = self._land.update(now, self._armed, land_nav, self._x[2], self._v[2], thrust,
                                                    hover_thrust, sample.x[2], sample.v[2])
         elif not self._armed:
             self._landed_state = ON_GROUND

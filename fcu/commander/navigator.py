@@ -35,7 +35,8 @@ Items (PX4 navigator mission.cpp / mission_block.cpp; where this differs, it say
 - NAV_DELAY: hold where the reference is for p1 s. Every other item PX4 stores (camera, gimbal, ROI,
   DO_SET_HOME, DO_LAND_START, CONDITION_*) completes at once: nothing here acts on it.
 - autocontinue = 0: the item completes (reported) and the mission waits there (PX4 pauses the mission).
-- After the last item: "Mission finished, loitering" and the reference holds where it is.
+- After the last item: "Mission finished, loitering" ("..., landed" after a landing) and the reference holds where
+  it is.
 
 Frames and units: NED metres, m/s, rad; vehicle time in seconds.
 """
@@ -181,7 +182,8 @@ class MissionNavigator:
         while True:
             if self.seq >= len(self.items):
                 self.finished = True
-                self._say(SEV_INFO, "Mission finished, loitering")
+                # PX4 mission_base.cpp advance_mission
+                self._say(SEV_INFO, "Mission finished, landed" if vehicle.landed else "Mission finished, loitering")
                 if self._leg is None or self._leg.done:
                     self._hold_here(now)
                 return
