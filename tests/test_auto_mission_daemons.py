@@ -37,7 +37,7 @@ WPS = [(4.0, 0.0, 3.0), (4.0, 4.0, 4.0), (0.0, 4.0, 4.0), (-2.0, 2.0, 3.0), (0.0
 class Rig:
     def __init__(self, overrides=()):
         self.d = Daemons(config=DEFAULT, overrides=["plant.speed_factor=0", *overrides])
-        self.session = self.c = None
+        self.session = self.c = self.gcs = None
         try:
             self.session = open_session(tool_config(self.d.instance), timeout=20)
             assert self.session is not None
@@ -47,7 +47,11 @@ class Rig:
             self.c.events = []  # (vehicle t, message type, seq) of MISSION_CURRENT / MISSION_ITEM_REACHED
             self.m_hat = []  # (vehicle t, m̂ kg) from NAMED_VALUE_FLOAT m_hat
             self.c.observers.append(self._keep)
+            self.gcs = Client(f"udpin:127.0.0.1:{self.d.gcs_port}")  # the GCS link (QGC's 14550)
+            self.gcs.reached = []  # MISSION_ITEM_REACHED seqs on the GCS link, in arrival order
+            self.gcs.observers.append(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and self.gcs.reached.append(m.seq))
             self.c.wait_vehicle(30)
+            self.gcs.wait_vehicle(30)
             self.c.wait_vehicle_time(0.3)
             self.track = []
         except BaseException:
@@ -98,11 +102,14 @@ class Rig:
                 raise AssertionError(f"{what}: not within {vehicle_s} s of vehicle time; last texts "
                                      f"{c.statustext[-6:]}; fcu log:\n{self.d.log('fcu')[-2500:]}")
             c.pump(0.02)
+            self.gcs.pump(0.0)
+            self.gcs.inbox.clear()  # its mission messages are kept by the observer, not read
             self.truth()
 
     def close(self):
-        if self.c is not None:
-            self.c.close()
+        for cl in (self.c, self.gcs):
+            if cl is not None:
+                cl.close()
         if self.session is not None:
             self.session.close()
         return self.d.stop()
@@ -188,6 +195,8 @@ def test_a_5_waypoint_mission_flown_by_mission_start_and_by_set_mode(rig):
     t1 = c.vehicle_time_s
     assert _reached_in_order(c.events, t0) == [0, 1, 2, 3, 4]
     _judge_flight(r, t0, t1)
+    folded = [q for i, q in enumerate(r.gcs.reached) if i == 0 or r.gcs.reached[i - 1] != q]
+    assert folded[:5] == [0, 1, 2, 3, 4], r.gcs.reached  # the GCS link got them too
     currents = [seq for t, kind, seq, _s in c.events if kind == "MISSION_CURRENT" and t >= t0]
     assert currents == sorted(currents) and set(range(5)) <= set(currents), currents  # advancing, every item
     end = time.monotonic() + 3.0  # MISSION_CURRENT is paced at 1 Hz of the fcu's wall clock (PX4: its own clock)

@@ -186,6 +186,7 @@ class Commander:
         self._home = None
         self._events = []
         self._mission: MissionMode | None = None  # AUTO.MISSION (auto_mission.py), once attach_missions is called
+        self._origin = (0.0, 0.0, self.origin_alt_m)  # geodetic origin of the local frame (attach_missions)
         self._goto: Goto | None = None  # a DO_REPOSITION flown in Hold (goto.py)
 
     # ---------------------------------------------------------------- public state
@@ -633,12 +634,11 @@ class Commander:
         in_hold = self._nav == NavState.AUTO_LOITER
         P = self._param
         rep = decode_reposition(
-            p, getattr(self, "_origin", (0.0, 0.0, self.origin_alt_m)), self._home_z(), here,
+            p, self._origin, self._home_z(), here,
             hold_target=self._goto.target if self._goto is not None else self._ref.target,
             stop_point=stopping_point(self._ref.state(now), self._brake_limits(), BLEND_T_MIN), frame=frame,
             armed=self._armed, in_hold=in_hold, current_speed=self._goto.speed if self._goto is not None else None,
-            default_speed=P("MPC_XY_CRUISE"), max_speed=P("MPC_XY_VEL_MAX") if "MPC_XY_VEL_MAX" in self.params
-            else P("MPC_XY_CRUISE"), fence=self.geofence)
+            default_speed=P("MPC_XY_CRUISE"), max_speed=P("MPC_XY_VEL_MAX"), fence=self.geofence)
         if not rep.accepted:
             self._say(SEV_CRITICAL, rep.reason)
             return CommandResult(DENIED, rep.reason)
