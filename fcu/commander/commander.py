@@ -35,6 +35,12 @@ HealthAndArmingChecks/checks/offboardCheck.cpp; https://docs.px4.io/main/en/flig
   auto-disarm after COM_DISARM_LAND s (any mode, once the vehicle has been airborne since arming).
 - NAV_RETURN_TO_LAUNCH (20) and DO_SET_MODE AUTO.RTL: there is no Return mode here; they land at the
   current position instead, with the warning "RTL not supported: landing at current position".
+- AUTO.MISSION (auto_mission.py; `attach_missions` gives it the mission protocol's PlanStore): MISSION_START
+  (300) and DO_SET_MODE 4/4 fly the uploaded mission with the navigator (navigator.py), its progress reported to
+  the store (MISSION_CURRENT, MISSION_ITEM_REACHED); no valid mission: MISSION_START DENIED "Mission start
+  denied! No valid mission", the mode refused while armed, arming in it refused (PX4's auto_mission_missing).
+- DO_REPOSITION (192, goto.py, reposition.py): the point read as PX4's navigator (NaN keeps), refused → DENIED;
+  p2 bit 0 → Hold; in Hold a leg to the point, then the hold there.
 - Routing and addressing are the receiver's (fcu/daemon/receiver.py: our own echo ignored, PX4's
   evaluate_target_ok, the one table of commands the link answers); a command that reaches the commander
   and is none of the above → UNSUPPORTED.
@@ -428,7 +434,8 @@ class Commander:
         return why
 
     def _fence_monitor(self, now) -> None:
-        """PX4's geofence breach check (geofence.py), every FENCE_CHECK_S while armed in OFFBOARD or Takeoff:
+        """PX4's geofence breach check (geofence.py), every FENCE_CHECK_S while armed in OFFBOARD, Takeoff, Mission
+        or a Hold flying a reposition:
         the vehicle outside the box, or a moving reference that braked at the next check would stop less
         than fcu.geofence.margin inside, takes GF_ACTION (the Hold then brakes now)."""
         flying = (self._nav in (NavState.OFFBOARD, NavState.AUTO_TAKEOFF, NavState.AUTO_MISSION)
