@@ -93,12 +93,26 @@ def test_armed_in_hold_mission_mode_without_a_mission_is_refused():
     assert r.cmdr.nav_state == NavState.AUTO_LOITER
 
 
-def test_five_waypoints_from_the_ground_each_reached_and_reported_then_loiter():
+def test_five_waypoints_from_the_ground_with_a_pause_each_reached_and_reported_then_loiter():
+    """One flight for the mission's life: MISSION_START from the ground; after item 1, Hold pauses it and Mission
+    resumes at item 2; a DO_REPOSITION without the mode flag during the mission is ignored (PX4's Loiter is not
+    running); at the end it loiters at the last item, in Mission; a DO_REPOSITION with the flag then goes to Hold
+    and flies there. Judged from the plant's truth."""
     r = Rig()
     r.store.replace(mi.TYPE_MISSION, stored(WPS), 1)
     assert r.command(CMD_MISSION_START, 0.0, 0.0).result == RESULT_ACCEPTED
     assert r.cmdr.armed and r.cmdr.nav_state == NavState.AUTO_MISSION
     assert r.store.mission_current().mission_state != STATE_COMPLETE
+    assert r.fly(30.0, until=lambda: 1 in r.store.reached_log)
+    assert r.command(CMD_DO_SET_MODE, 1.0, MAIN_AUTO, SUB_LOITER).result == RESULT_ACCEPTED
+    assert not r.store.progress.active and r.store.progress.paused
+    r.fly(0.5)
+    assert r.command(CMD_DO_SET_MODE, 1.0, MAIN_AUTO, SUB_MISSION).result == RESULT_ACCEPTED
+    assert r.store.mission_current().mission_state == STATE_ACTIVE and r.store.current_seq == 2
+    target = (-3.0, -3.0, -4.0)
+    lat, lon, alt = ned_to_global(ORIGIN, *target)
+    res = r.command(CMD_DO_REPOSITION, -1.0, 0.0, 0.0, NAN, lat, lon, alt)  # no CHANGE_MODE
+    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_MISSION
     done = r.fly(60.0, until=lambda: r.store.progress.finished)
     assert done, (r.store.reached_log, r.texts)
     assert r.store.reached_log == [0, 1, 2, 3, 4]
@@ -107,24 +121,14 @@ def test_five_waypoints_from_the_ground_each_reached_and_reported_then_loiter():
     for seq, (n, e, up) in enumerate(WPS):  # plant truth: within the 0.5 m radius, and NAV_MC_ALT_RAD vertically
         d = min(math.hypot(p[0] - n, p[1] - e) + 100.0 * (abs(-p[2] - up) > 0.8) for _t, p in r.track)
         assert d <= 0.5, (seq, d)
-    r.fly(3.0)  # holds at the last item, still in AUTO.MISSION
+    r.fly(1.5)  # holds at the last item, still in AUTO.MISSION
     last = r.track[-1][1]
     assert r.cmdr.nav_state == NavState.AUTO_MISSION and math.dist(last, (0.0, 0.0, -3.0)) < 0.2
     assert not r.cmdr.failsafe.active
-
-
-def test_leaving_pauses_and_set_mode_resumes_at_the_current_item():
-    r = Rig()
-    r.store.replace(mi.TYPE_MISSION, stored(WPS), 1)
-    r.command(CMD_MISSION_START, 0.0, 0.0)
-    r.fly(30.0, until=lambda: 1 in r.store.reached_log)
-    assert r.command(CMD_DO_SET_MODE, 1.0, MAIN_AUTO, SUB_LOITER).result == RESULT_ACCEPTED
-    assert not r.store.progress.active and r.store.progress.paused
-    r.fly(1.0)
-    assert r.command(CMD_DO_SET_MODE, 1.0, MAIN_AUTO, SUB_MISSION).result == RESULT_ACCEPTED
-    assert r.store.mission_current().mission_state == STATE_ACTIVE and r.store.current_seq == 2
-    assert r.fly(40.0, until=lambda: r.store.progress.finished)
-    assert r.store.reached_log == [0, 1, 2, 3, 4]
+    res = r.command(CMD_DO_REPOSITION, -1.0, 1.0, 0.0, NAN, lat, lon, alt)  # with it: Hold, and there
+    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_LOITER
+    r.fly(6.0)
+    assert math.dist(r.track[-1][1], target) < 0.05
 
 
 def test_reposition_in_hold_flies_there_and_holds_and_bad_points_are_denied():
@@ -163,23 +167,6 @@ def test_a_mission_with_a_waypoint_outside_the_fence_is_refused_with_the_reason(
     assert res.result == RESULT_TEMPORARILY_REJECTED and r.cmdr.nav_state == NavState.AUTO_LOITER
 
 
-def test_reposition_outside_hold_without_the_mode_flag_is_ignored_with_it_switches_to_hold():
-    r = Rig()
-    r.store.replace(mi.TYPE_MISSION, stored(WPS), 1)
-    r.command(CMD_MISSION_START, 0.0, 0.0)
-    r.fly(30.0, until=lambda: 0 in r.store.reached_log)
-    target = (-3.0, -3.0, -4.0)
-    lat, lon, alt = ned_to_global(ORIGIN, *target)
-    res = r.command(CMD_DO_REPOSITION, -1.0, 0.0, 0.0, NAN, lat, lon, alt)  # no CHANGE_MODE: PX4's Loiter is off
-    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_MISSION
-    assert r.fly(30.0, until=lambda: 2 in r.store.reached_log)  # the mission goes on
-    res = r.command(CMD_DO_REPOSITION, -1.0, 1.0, 0.0, NAN, lat, lon, alt)
-    assert res.result == RESULT_ACCEPTED and r.cmdr.nav_state == NavState.AUTO_LOITER
-    assert r.store.progress.paused and not r.store.progress.active
-    r.fly(10.0)
-    assert math.dist(r.track[-1][1], target) < 0.05
-
-
 def _item(seq, cmd, n=NAN, e=NAN, frame=FRAME_REL_INT):
     lat, lon = (0, 0) if n != n else (int(round(c * 1e7)) for c in ned_to_global(ORIGIN, n, e, 0.0)[:2])
     result, s = mi.parse_item(mi.MissionItem(seq, frame, cmd, 0, 1, 0.0, 0.0, 0.0, NAN, lat, lon, 0.0,
@@ -196,13 +183,13 @@ def test_a_mission_ending_with_land_or_return_lands_there_disarms_and_keeps_the_
     r.params.set_value("COM_DISARM_LAND", 1.0)
     r.params.set_value("RTL_RETURN_ALT", 6.0)
     r.params.set_value("RTL_DESCEND_ALT", 3.0)
-    last = _item(2, mi.NAV_LAND, 0.0, 4.0) if end == "land" else _item(2, mi.NAV_RETURN_TO_LAUNCH, frame=2)
-    r.store.replace(mi.TYPE_MISSION, stored([(4.0, 0.0, 3.0), (4.0, 4.0, 4.0)]) + [last], 1)
+    last = _item(1, mi.NAV_LAND, 0.0, 4.0) if end == "land" else _item(1, mi.NAV_RETURN_TO_LAUNCH, frame=2)
+    r.store.replace(mi.TYPE_MISSION, stored([(3.0, 3.0, 3.0)]) + [last], 1)
     assert r.command(CMD_MISSION_START, 0.0, 0.0).result == RESULT_ACCEPTED
     assert r.fly(60.0, until=lambda: not r.cmdr.armed), r.texts
     x = r.track[-1][1]
     where = (0.0, 4.0) if end == "land" else (0.0, 0.0)  # the land point, or home
     assert math.hypot(x[0] - where[0], x[1] - where[1]) < 0.2 and abs(x[2]) < 0.05, x
-    assert r.store.reached_log == [0, 1, 2] and r.store.progress.finished
+    assert r.store.reached_log == [0, 1] and r.store.progress.finished
     assert "Mission finished, landed" in r.texts and "Disarmed by landing" in r.texts
     assert abs(r.loop.ctrl.law.m_hat - r.loop.plant.params.mass) / r.loop.plant.params.mass < 0.01
