@@ -11,7 +11,7 @@ PX4 behaviour reproduced (src/modules/commander/Commander.cpp VEHICLE_CMD_MISSIO
 mavlink/mavlink_mission.cpp):
 - No valid mission (none uploaded, or its waypoints fail the feasibility check: navigator.feasibility) is PX4's
   failsafe flag `auto_mission_missing`: AUTO.MISSION cannot run while armed ("Switching to Mission is currently
-  not available"), arming in it is refused, and MISSION_START is DENIED with "Mission start denied! No valid
+  not available", and modeCheck.cpp's "No valid mission"), arming in it is refused, and MISSION_START is DENIED with "Mission start denied! No valid
   mission" (PX4's text).
 - MISSION_START (300): p1 the first item (−1 or NaN-free values in [−1, count) only; else DENIED, as PX4), then
   AUTO.MISSION and arm (PX4 arms on mission start); refused → TEMPORARILY_REJECTED. p1 ≥ 0 makes that item the
@@ -33,7 +33,7 @@ from .mission_params import NavigatorParams
 from .mission_plan import mission_to_local, rally_from_items
 from .navigator import MissionNavigator, Vehicle, feasibility
 
-NO_MISSION = "No valid mission"
+NO_MISSION = "No valid mission"  # PX4 HealthAndArmingChecks/checks/modeCheck.cpp, check_modes_mission
 START_DENIED_NO_MISSION = "Mission start denied! No valid mission"  # PX4 Commander.cpp
 
 
