@@ -281,9 +281,19 @@ class MavCodec:
         return self.mav.seq
 
     def encode(self, msg) -> bytes:
-        """Pack ``msg`` (a pymavlink message) as a MAVLink 2 frame, signed if signing is on; advance seq."""
+        """Pack ``msg`` (a pymavlink message, or a `geoadapt.mavlink_packers.Fields`: the same frame, precompiled)
+        as a MAVLink 2 frame, signed if signing is on; advance seq."""
         mav = self.mav
         s = mav.signing
+        frame_unsigned = getattr(msg, "frame_unsigned", None)
+        if frame_unsigned is not None:
+            if not s.sign_outgoing:
+                buf = frame_unsigned(mav.seq, mav.srcSystem, mav.srcComponent)
+                mav.seq = (mav.seq + 1) & 0xFF
+                mav.total_packets_sent += 1
+                mav.total_bytes_sent += len(buf)
+                return buf
+            msg = msg.message()
         if s.sign_outgoing:
             s.timestamp = max(s.timestamp, signing_timestamp_now(self._clock()))
         buf = msg.pack(mav)

@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mav
 from fcu.core.inertia import J_bar
 
 from fcu.commander import mission_protocol as mp
+from geoadapt.mavlink_packers import FAST
 
 from . import gcs_messages as gm
 from . import mission_link
@@ -214,8 +215,9 @@ class Streams:
         return False
 
     def send_message(self, link, msgid, t, t_ms, st, ref, addr=None, queue=False) -> bool:
-        """Build message `msgid` from the state now and send it (queue: into the slot's datagram)."""
-        m = link.mav
+        """Build message `msgid` from the state now and send it (queue: into the slot's datagram, through the
+        precompiled packers, geoadapt/mavlink_packers.py: the same frames as pymavlink's, ~6x cheaper)."""
+        m = FAST if queue else link.mav
         send = link.queue if queue else (link.send if addr is None else (lambda msg: link.send_to(msg, addr)))
         if msgid == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
             law = self.controller.law
