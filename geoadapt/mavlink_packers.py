@@ -29,7 +29,7 @@ __all__ = ["FAST", "Fields", "Packer", "packer_for"]
 class Packer:
     """The packer of one pymavlink message class `cls`: ``payload(args)`` for the args of its constructor."""
 
-    __slots__ = ("cls", "msgid", "crc_extra", "payload", "n_args", "params")
+    __slots__ = ("cls", "msgid", "crc_extra", "payload", "n_args", "params", "defaults")
 
     def __init__(self, cls):
         self.cls = cls
@@ -50,14 +50,23 @@ class Packer:
         # pymavlink's MAVLink.<name>_encode: its defaults (extension fields, HEARTBEAT's mavlink_version) and keywords
         encode = getattr(mavlink2.MAVLink, f"{cls.msgname.lower()}_encode")
         self.params = list(inspect.signature(encode).parameters.values())[1:]
+        self.defaults = tuple(p.default for p in self.params)
+
+    def fill(self, args) -> tuple:
+        """Positional `args` with the trailing defaults added (fast path), else bound as pymavlink binds them."""
+        tail = self.defaults[len(args):]
+        if inspect.Parameter.empty in tail or len(args) > self.n_args:
+            return self.bind(args, {})
+        return args + tail
+
+    def bind(self, args, kwargs) -> tuple:
+        bound = inspect.Signature(self.params).bind(*args, **kwargs)
+        bound.apply_defaults()
+        return tuple(bound.arguments[p.name] for p in self.params)
 
     def fields(self, args, kwargs) -> Fields:
         """Fields for `args` / `kwargs` as pymavlink's encode method takes them (defaults filled in)."""
-        if kwargs or len(args) != self.n_args:
-            bound = inspect.Signature(self.params).bind(*args, **kwargs)
-            bound.apply_defaults()
-            args = tuple(bound.arguments[p.name] for p in self.params)
-        return Fields(self, args)
+        return Fields(self, self.bind(args, kwargs) if kwargs else self.fill(args))
 
 
 class Fields(NamedTuple):
