@@ -73,6 +73,27 @@ def test_publish_never_blocks_while_the_network_is_stalled_and_counts_drops():
     assert str(kw["encoding"]) == "application/cdr;px4_msgs/msg/VehicleOdometry"
 
 
+def test_publish_many_queues_and_drops_as_publish_one_by_one():
+    fs = FakeSession()
+    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=20, period_s=0.001)
+    try:
+        pub.publish("state", b"first")
+        assert fs.entered.wait(5)          # the drain thread is stuck inside put(): nothing leaves the queue
+        pub.publish_many([("state", b"a%d" % i) for i in range(9)])
+        assert pub.queued == 9 and pub.dropped == 0 and pub.dropped_after(11) == 0 and pub.dropped_after(12) == 1
+        pub.publish_many([("state", b"b%d" % i) for i in range(9)])
+        assert pub.queued == 18 and pub.dropped == 0
+        pub.publish_many([("state", b"c%d" % i) for i in range(9)])  # 7 over: the 7 oldest go, as with publish()
+        assert pub.queued == 20 and pub.dropped == 7
+        fs.gate.set()
+        assert pub.close(timeout=5)
+    finally:
+        fs.gate.set()
+        pub.close(timeout=5)
+    assert fs.log == [b"first"] + [b"a%d" % i for i in range(7, 9)] + [b"b%d" % i for i in range(9)] + [
+        b"c%d" % i for i in range(9)]
+
+
 def test_close_returns_even_if_a_put_hangs():
     fs = FakeSession()
     pub = TelemetryPublisher(fs, "geoadapt/0/fcu")

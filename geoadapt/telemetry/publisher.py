@@ -118,6 +118,20 @@ class TelemetryPublisher:
         q.append((topic, payload))
         self._last_ns = _monotonic_ns()  # lets the drain thread phase-lock to the caller's bursts
 
+    def publish_many(self, items: list[tuple[str, Any]]) -> None:
+        """Queue several ``(topic, payload)`` at once: one deque extend and one clock read for a whole tick's burst
+        (the fcu queues 9 samples a tick). Same drops and counts as calling :meth:`publish` for each."""
+        q = self._queue
+        over = len(q) + len(items) - self.maxlen
+        if over > 0:
+            self.dropped += over
+        q.extend(items)
+        self._last_ns = _monotonic_ns()
+
+    def dropped_after(self, n: int) -> int:
+        """``dropped`` as it will be once ``n`` more samples are queued (for a tick that reports it in a sample)."""
+        return self.dropped + max(0, len(self._queue) + n - self.maxlen)
+
     def flush(self) -> None:
         """Drain now instead of at the next phase-locked slot (costs the caller one thread wake-up, ~25 µs here)."""
         self._wake.set()
