@@ -7,11 +7,15 @@ servicing of the GCS links (`FcuApp._service_gcs`), so the figure does not depen
 
 Run:  .venv/bin/python benchmarks/bench_fcu_step.py --seconds 20 --instance 40 [--telemetry] [--phases]
 Prints one JSON line: steps, mean / median / p99 CPU µs per control step, CPU µs per GCS service, load.
-``--phases`` splits each control step by phase (issue 14), median and p99 CPU µs each: ``commander_state``
-(Commander.on_state), ``commander_tick`` (Commander.tick), ``controller`` (the control law and adaptive update),
-``send`` (the actuator datagram), ``streams`` (GCS streams), ``telemetry`` (the Zenoh publish of the tick, with
-``--telemetry``; no subscriber), ``other`` (the rest of the step: bookkeeping, health monitor, sync release); and
-``receive`` is the GCS links' servicing (datagrams in, decode, handling), per servicing at 50 Hz.
+``--phases`` splits each control step by phase (issue 14), median, p99 and mean CPU µs each: ``commander``
+(``commander_state``, Commander.on_state, plus ``commander_tick``, Commander.tick), ``controller`` (the control
+law and adaptive update), ``send`` (the actuator datagram), ``streams`` (GCS streams: most steps send nothing, one
+in five services a 10 ms slot, so the mean and p99 say more than the median), ``telemetry`` (queueing the tick's
+Zenoh samples, with ``--telemetry``; no subscriber; the encoding runs on the publisher's drain thread, which thread
+CPU time of the loop does not count), ``other`` (the rest of the step: bookkeeping, health monitor, sync release,
+and the wrappers that time the phases); and ``receive`` is the GCS links' servicing (datagrams in, decode,
+handling: one setpoint, its re-plan and its geofence check), per servicing at 50 Hz. The phase wrappers add a few
+µs to the step: compare whole-step figures with runs without ``--phases``.
 """
 from __future__ import annotations
 
@@ -111,6 +115,8 @@ def main() -> int:
             if args.phases:
                 for name in ("commander_state", "commander_tick", "controller", "send", "streams", "telemetry"):
                     phase_us.setdefault(name, []).append(phase_now.get(name, 0.0) * 1e6)
+                phase_us.setdefault("commander", []).append(
+                    (phase_now.get("commander_state", 0.0) + phase_now.get("commander_tick", 0.0)) * 1e6)
                 phase_us.setdefault("other", []).append((c1 - c0 - sum(phase_now.values())) * 1e6)
         plant.step(app.last_motors, dt)
         k += 1
@@ -150,10 +156,12 @@ def main() -> int:
     if args.phases:
         def p99(v):
             return sorted(v)[int(0.99 * len(v))]
-        phases = {k: {"median_us": round(statistics.median(v), 1), "p99_us": round(p99(v), 1)}
+        phases = {k: {"median_us": round(statistics.median(v), 1), "p99_us": round(p99(v), 1),
+                      "mean_us": round(statistics.fmean(v), 1)}
                   for k, v in phase_us.items() if any(v)}
         phases["receive"] = {"median_us": round(statistics.median(service_us), 1),
-                             "p99_us": round(p99(service_us), 1), "per": "GCS servicing (50 Hz)"}
+                             "p99_us": round(p99(service_us), 1), "mean_us": round(statistics.fmean(service_us), 1),
+                             "per": "GCS servicing (50 Hz), one setpoint each"}
         out["phases"] = phases
     print(json.dumps(out))
     return 0

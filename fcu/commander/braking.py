@@ -217,11 +217,12 @@ def _axis_params(i, brake: BrakeLimits, shares) -> tuple:
     return brake.a_up, brake.a_down, brake.jerk
 
 
-def correction(start5, t_corr: float) -> tuple:
-    """τ-coefficients of the level-2 correction that takes out jerk and snap (zero acceleration change)."""
+def correction(start5, t_corr: float, n: int = 10) -> tuple:
+    """τ-coefficients of the level-2 correction that takes out jerk and snap (zero acceleration change); `n`: only
+    the first n (blend_coefficients)."""
     if not (start5[3] or start5[4]):
         return None
-    return blend_coefficients(ACCELERATION, (0.0, 0.0, 0.0, start5[3], start5[4]), t_corr)
+    return blend_coefficients(ACCELERATION, (0.0, 0.0, 0.0, start5[3], start5[4]), t_corr, n)
 
 
 def stopping_point(state, brake: BrakeLimits, t_corr: float = 0.5, axis_limits=None) -> tuple:
@@ -231,7 +232,7 @@ def stopping_point(state, brake: BrakeLimits, t_corr: float = 0.5, axis_limits=N
     shares = _shares([ax[1] for ax in st], [ax[2] for ax in st], brake.jerk)
     out = []
     for i, ax in enumerate(st):
-        c = correction(ax, t_corr)
+        c = correction(ax, t_corr, 2)  # where the stop starts needs δ(0), δ'(0) only
         p0 = ax[0] - (c[0] if c else 0.0)
         v0 = ax[1] - (c[1] if c else 0.0)
         lims = axis_limits[i] if axis_limits is not None else _axis_params(i, brake, shares)

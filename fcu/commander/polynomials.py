@@ -104,19 +104,20 @@ def basis(L: int, k: int) -> list:
     return _BASIS[(L, k)]
 
 
-def blend_coefficients(L: int, d: tuple, T: float) -> list:
+def blend_coefficients(L: int, d: tuple, T: float, n: int = DEGREE + 1) -> list:
     """τ-coefficients (τ⁰..τ⁹) of δ(τ) = Σ_{k≥L} d_k T^k B_{L,k}(τ/T) for derivatives d = (d0..d4).
 
-    Entries d_k with k < L are ignored (they are outputs of the blend, not inputs).
+    Entries d_k with k < L are ignored (they are outputs of the blend, not inputs). `n`: only the first n
+    coefficients (the same values: each is summed over k in the same order), e.g. δ(0), δ'(0) for a stop.
     """
-    out = [0.0] * (DEGREE + 1)
+    out = [0.0] * n
     for k in range(L, N_DERIV):
         dk = d[k]
         if dk == 0.0:
             continue
         B = _BASIS[(L, k)]
         # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i)
-        for i in range(DEGREE + 1):
+        for i in range(n):
             Bi = B[i]
             if Bi != 0.0:
                 out[i] += Bi * dk * T ** (k - i)

@@ -133,7 +133,7 @@ class BlendedReference:
     """
 
     __slots__ = ("t0", "t_end_pos", "t_end_yaw", "t_anchor", "tails", "levels", "_seg_pos", "_seg_yaw", "kind",
-                 "target", "target_yaw", "_rest_sample")
+                 "target", "target_yaw", "_rest_sample", "_last_sample")
 
     def __init__(self, t0, t_anchor, tails, seg_pos=(), seg_yaw=(), kind="plan", target=None, target_yaw=None,
                  levels=(POSITION,) * 4):
@@ -158,6 +158,7 @@ class BlendedReference:
                                           tl[3][0], 0.0, 0.0)
         else:
             self._rest_sample = None
+        self._last_sample = (None, None)  # (t, sample(t)): the tick and the fence check sample the same instant
 
     @classmethod
     def rest(cls, t, position, yaw, kind="rest"):
@@ -198,9 +199,14 @@ class BlendedReference:
         rs = self._rest_sample
         if rs is not None:
             return rs
+        last_t, last = self._last_sample
+        if t == last_t and t != 0.0:  # immutable, a pure function of t: the same sample (~15 µs; issue 14). Not at
+            return last               # ±0.0, which compare equal but need not give the same bits
         x, y, z, w = self.state(t)
-        return RefSample((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]), (x[3], y[3], z[3]),
-                         (x[4], y[4], z[4]), w[0], w[1], w[2])
+        rs = RefSample((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]), (x[3], y[3], z[3]),
+                       (x[4], y[4], z[4]), w[0], w[1], w[2])
+        self._last_sample = (t, rs)
+        return rs
 
 
 def state_of(ref, t) -> tuple:

@@ -1,0 +1,66 @@
+"""Shortcuts of the fcu's hot path (issue 14) give the values of the computation they shorten, bit for bit:
+the first n blend coefficients, and BlendedReference.sample's memo of the last instant sampled."""
+from __future__ import annotations
+
+import random
+import struct
+
+from fcu.commander.braking import BrakeLimits, correction, plan_brake, stopping_point
+from fcu.commander.polynomials import blend_coefficients
+from fcu.commander.reference_model import AxisCommand, BlendedReference, Limits, plan
+
+
+def _bits(xs) -> bytes:
+    return struct.pack(f"<{len(xs)}d", *xs)
+
+
+def test_first_n_blend_coefficients_are_those_of_the_whole_blend():
+    rng = random.Random(14)
+    for _ in range(1000):
+        L = rng.choice((0, 1, 2))
+        T = rng.choice((0.5, 1e-3, 1e3, rng.uniform(1e-3, 60.0)))
+        d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
+        full = blend_coefficients(L, d, T)
+        for n in (0, 1, 2, 5, 10):
+            assert _bits(blend_coefficients(L, d, T, n)) == _bits(full[:n])
+        start5 = tuple(rng.uniform(-5, 5) for _ in range(5))
+        c2, c = correction(start5, T, 2), correction(start5, T)
+        assert _bits(c2) == _bits(c[:2])
+
+
+def _loop_stopping_point(state, brake, t_corr):
+    """stopping_point with the whole correction polynomial, as before the shortcut."""
+    from fcu.commander import braking as b
+    st = [tuple(ax) + (0.0,) * (5 - len(ax)) for ax in state[:3]]
+    shares = b._shares([ax[1] for ax in st], [ax[2] for ax in st], brake.jerk)
+    out = []
+    for i, ax in enumerate(st):
+        c = correction(ax, t_corr)
+        out.append(b.axis_phases(ax[0] - (c[0] if c else 0.0), ax[1] - (c[1] if c else 0.0), ax[2],
+                                 *b._axis_params(i, brake, shares))[1])
+    return tuple(out)
+
+
+def test_stopping_point_is_unchanged():
+    rng = random.Random(15)
+    brake = BrakeLimits(3.0, 4.0, 3.0, 4.0)
+    for _ in range(500):
+        state = [tuple(rng.uniform(-8, 8) * rng.random() ** k for k in range(5)) for _ in range(3)]
+        assert _bits(stopping_point(state, brake, 0.5)) == _bits(_loop_stopping_point(state, brake, 0.5))
+
+
+def test_sample_memo_is_the_fresh_sample():
+    rng = random.Random(16)
+    ref = BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0)
+    lim = Limits()
+    for k in range(80):
+        t = 0.02 * k
+        cmds = [AxisCommand(rng.choice((0, 1, 2)), rng.uniform(-9, 9), rng.uniform(-3, 3), rng.uniform(-2, 2))
+                for _ in range(4)]
+        ref = plan(t, ref, cmds, t, lim) if k % 7 else plan_brake(t, ref, lim, BrakeLimits(3.0, 4.0, 3.0, 4.0))
+        for s in (t, t, t + 0.01, t, t + 0.01, t + 0.01, -0.0, 0.0, -0.0):
+            x, y, z, w = ref.state(s)
+            fresh = ((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]), (x[3], y[3], z[3]),
+                     (x[4], y[4], z[4]), w[0], w[1], w[2])
+            got = tuple(ref.sample(s))
+            assert repr(got) == repr(fresh)
