@@ -64,3 +64,40 @@ def test_sample_memo_is_the_fresh_sample():
                      (x[4], y[4], z[4]), w[0], w[1], w[2])
             got = tuple(ref.sample(s))
             assert repr(got) == repr(fresh)
+
+
+def _blend_coefficients_loop(L, d, T):
+    """blend_coefficients as first written: every basis coefficient, tested for zero in the loop."""
+    from fcu.commander.polynomials import _BASIS, DEGREE, N_DERIV
+    out = [0.0] * (DEGREE + 1)
+    for k in range(L, N_DERIV):
+        dk = d[k]
+        if dk == 0.0:
+            continue
+        B = _BASIS[(L, k)]
+        for i in range(DEGREE + 1):
+            Bi = B[i]
+            if Bi != 0.0:
+                out[i] += Bi * dk * T ** (k - i)
+    return out
+
+
+def test_blend_coefficients_are_those_of_the_plain_loop():
+    rng = random.Random(17)
+    for _ in range(3000):
+        L = rng.choice((0, 1, 2))
+        T = rng.choice((0.5, 1e-3, 1e3, 1e-30, rng.uniform(1e-3, 60.0)))
+        d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
+        assert _bits(blend_coefficients(L, d, T)) == _bits(_blend_coefficients_loop(L, d, T))
+
+
+def test_derivative_tables_are_those_of_the_plain_loop():
+    from fcu.commander.polynomials import derivative_tables
+    rng = random.Random(18)
+    for _ in range(2000):
+        c = [rng.choice((0.0, -0.0, rng.uniform(-1e3, 1e3) * 10.0 ** rng.randint(-12, 6)))
+             for _ in range(rng.randint(0, 12))]
+        want = [list(c)]
+        for _ in range(4):
+            want.append([i * want[-1][i] for i in range(1, len(want[-1]))])
+        assert [_bits(t) for t in derivative_tables(c)] == [_bits(t) for t in want]

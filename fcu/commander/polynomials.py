@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from fractions import Fraction
 from math import factorial
+from operator import mul
 
 N_DERIV = 5  # position, velocity, acceleration, jerk, snap
 DEGREE = 2 * N_DERIV - 1  # 9
@@ -73,7 +74,8 @@ def _basis_exact(L: int, k: int) -> list:
 
 
 def _deriv(c):
-    return [i * c[i] for i in range(1, len(c))]
+    """Coefficients of the derivative: c_i · i for i ≥ 1 (c_i · i == i · c_i bit for bit: IEEE products commute)."""
+    return list(map(mul, c[1:], range(1, len(c))))
 
 
 def _polyval(c, u):
@@ -88,6 +90,9 @@ def _max_abs(c, n=4000):
 
 
 _BASIS = {(L, k): [float(x) for x in _basis_exact(L, k)] for L in LEVELS for k in range(L, N_DERIV)}
+
+# (i, B_i, k - i) for the nonzero coefficients of each basis polynomial, i ascending (blend_coefficients' hot loop)
+_NONZERO = {(L, k): tuple((i, Bi, k - i) for i, Bi in enumerate(c) if Bi != 0.0) for (L, k), c in _BASIS.items()}
 
 # Sup norms of B' and B'' on [0, 1] (grid maxima, inflated by 1 % to stay conservative), used for
 # cheap sufficient checks of speed and acceleration limits without sampling a plan.
@@ -115,12 +120,11 @@ def blend_coefficients(L: int, d: tuple, T: float, n: int = DEGREE + 1) -> list:
         dk = d[k]
         if dk == 0.0:
             continue
-        B = _BASIS[(L, k)]
-        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i)
-        for i in range(n):
-            Bi = B[i]
-            if Bi != 0.0:
-                out[i] += Bi * dk * T ** (k - i)
+        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i), over the nonzero B_i
+        for i, Bi, e in _NONZERO[(L, k)]:
+            if i >= n:
+                break
+            out[i] += Bi * dk * T ** e
     return out
 
 
