@@ -49,7 +49,7 @@ def test_stopping_point_is_unchanged():
         assert _bits(stopping_point(state, brake, 0.5)) == _bits(_loop_stopping_point(state, brake, 0.5))
 
 
-def test_sample_memo_is_the_fresh_sample():
+def test_sample_and_state_memos_are_the_fresh_values():
     rng = random.Random(16)
     ref = BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0)
     lim = Limits()
@@ -59,11 +59,13 @@ def test_sample_memo_is_the_fresh_sample():
                 for _ in range(4)]
         ref = plan(t, ref, cmds, t, lim) if k % 7 else plan_brake(t, ref, lim, BrakeLimits(3.0, 4.0, 3.0, 4.0))
         for s in (t, t, t + 0.01, t, t + 0.01, t + 0.01, -0.0, 0.0, -0.0):
-            x, y, z, w = ref.state(s)
+            twin = BlendedReference(ref.t0, ref.t_anchor, ref.tails, ref._seg_pos, ref._seg_yaw, levels=ref.levels)
+            x, y, z, w = twin.state(s)  # computed afresh (a new reference has no memo)
             fresh = ((x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]), (x[3], y[3], z[3]),
                      (x[4], y[4], z[4]), w[0], w[1], w[2])
             got = tuple(ref.sample(s))
             assert repr(got) == repr(fresh)
+            assert repr(ref.state(s)) == repr((x, y, z, w))
 
 
 def _blend_coefficients_loop(L, d, T):

@@ -133,7 +133,7 @@ class BlendedReference:
     """
 
     __slots__ = ("t0", "t_end_pos", "t_end_yaw", "t_anchor", "tails", "levels", "_seg_pos", "_seg_yaw", "kind",
-                 "target", "target_yaw", "_rest_sample", "_last_sample")
+                 "target", "target_yaw", "_rest_sample", "_last_sample", "_last_state")
 
     def __init__(self, t0, t_anchor, tails, seg_pos=(), seg_yaw=(), kind="plan", target=None, target_yaw=None,
                  levels=(POSITION,) * 4):
@@ -158,7 +158,9 @@ class BlendedReference:
                                           tl[3][0], 0.0, 0.0)
         else:
             self._rest_sample = None
-        self._last_sample = (None, None)  # (t, sample(t)): the tick and the fence check sample the same instant
+        # (t, sample(t)), (t, state(t)): the tick, the fence check and the next setpoint's re-plan (which starts from
+        # the state at the vehicle time the tick flew) use the same instant
+        self._last_sample = self._last_state = (None, None)
 
     @classmethod
     def rest(cls, t, position, yaw, kind="rest"):
@@ -179,6 +181,9 @@ class BlendedReference:
 
     def state(self, t) -> tuple:
         """4 axes × (value, 1st..4th derivative) at vehicle time t (x, y, z NED m; ψ rad)."""
+        last_t, last = self._last_state
+        if t == last_t and t != 0.0:  # memo as in `sample`
+            return last
         tau = t - self.t_anchor
         out = [[p + v * tau + 0.5 * a * tau * tau, v + a * tau, a, 0.0, 0.0] for p, v, a in self.tails]
         s = t - self.t0
@@ -192,7 +197,9 @@ class BlendedReference:
                             for j, tab in enumerate(tabs):
                                 d[j] += sum(map(mul, tab, pw))
                     break
-        return tuple(tuple(d) for d in out)
+        out = tuple(tuple(d) for d in out)
+        self._last_state = (t, out)
+        return out
 
     def sample(self, t) -> RefSample:
         """Desired flat outputs at vehicle time t (NED, SI), as the geometric controller consumes them."""
