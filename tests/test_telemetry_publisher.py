@@ -73,51 +73,25 @@ def test_publish_never_blocks_while_the_network_is_stalled_and_counts_drops():
     assert str(kw["encoding"]) == "application/cdr;px4_msgs/msg/VehicleOdometry"
 
 
-def test_publish_later_encodes_on_the_drain_thread_and_counts_samples():
+def test_publish_many_queues_and_drops_as_publish_one_by_one():
     fs = FakeSession()
-    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=4, period_s=0.001)
-    threads = []
-
-    def make(tag, n):
-        threads.append(threading.current_thread())
-        if tag == b"bad":
-            raise ValueError("encoder failed")
-        return [("state", tag + b"%d" % i) for i in range(n)]
-
+    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=20, period_s=0.001)
     try:
         pub.publish("state", b"first")
         assert fs.entered.wait(5)          # the drain thread is stuck inside put(): nothing leaves the queue
-        pub.publish_later(make, (b"a", 3), 3)
-        pub.publish_later(make, (b"bad", 2), 2)
-        pub.publish("state", b"single")
-        pub.publish_later(make, (b"b", 2), 2)
-        assert pub.queued == 4 and pub.dropped == 0 and not threads  # nothing encoded on the caller's thread
-        pub.publish_later(make, (b"c", 2), 2)  # full: the oldest entry goes, with its 3 samples
-        assert pub.dropped == 3
-        pub.publish("state", b"last")  # the next oldest (the bad one) goes: 2 samples
-        assert pub.dropped == 5
+        pub.publish_many([("state", b"a%d" % i) for i in range(9)])
+        assert pub.queued == 9 and pub.dropped == 0 and pub.dropped_after(11) == 0 and pub.dropped_after(12) == 1
+        pub.publish_many([("state", b"b%d" % i) for i in range(9)])
+        assert pub.queued == 18 and pub.dropped == 0
+        pub.publish_many([("state", b"c%d" % i) for i in range(9)])  # 7 over: the 7 oldest go, as with publish()
+        assert pub.queued == 20 and pub.dropped == 7
         fs.gate.set()
         assert pub.close(timeout=5)
     finally:
         fs.gate.set()
         pub.close(timeout=5)
-    assert fs.log == [b"first", b"single", b"b0", b"b1", b"c0", b"c1", b"last"]
-    assert threads and all(th is not threading.main_thread() for th in threads)
-    assert pub.errors == 0 and pub.published == 7
-
-
-def test_publish_later_whose_encoder_raises_is_an_error_not_a_crash():
-    fs = FakeSession()
-    fs.gate.set()
-    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=8, period_s=0.001)
-
-    def bad():
-        raise ValueError("encoder failed")
-
-    pub.publish_later(bad, (), 9)
-    pub.publish("state", b"after")
-    assert pub.close(timeout=5)
-    assert pub.errors == 1 and isinstance(pub.last_error, ValueError) and fs.log == [b"after"]
+    assert fs.log == [b"first"] + [b"a%d" % i for i in range(7, 9)] + [b"b%d" % i for i in range(9)] + [
+        b"c%d" % i for i in range(9)]
 
 
 def test_close_returns_even_if_a_put_hangs():

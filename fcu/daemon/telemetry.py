@@ -1,5 +1,4 @@
-"""The fcu's Zenoh telemetry: one call per control tick queues every topic of geoadapt/<N>/fcu/ (as a snapshot that
-the publisher's drain thread encodes, so the control loop pays ~2 µs for it, not the ~25 µs of encoding).
+"""The fcu's Zenoh telemetry: one call per control tick queues every topic of geoadapt/<N>/fcu/.
 
 The session is a router listening on tcp/127.0.0.1:(7447 + N); the plant connects to it as a client and tools
 as clients (or peers), so one endpoint gives a tool both daemons' keys. Publishing never blocks the loop: encoded
@@ -68,22 +67,10 @@ class FcuTelemetry:
         self.log = log
 
     def publish_tick(self, t, st, ref, out, tick, ctrl, stats, dt, custom_mode=0) -> None:
-        """Every fcu/ topic of one control tick. The loop only takes a snapshot (the values are immutable: named
-        tuples, tuples, floats; the estimate's fields are replaced, never mutated, by each step); the drain thread
-        encodes it (`_encode_tick`, TelemetryPublisher.publish_later): encoding 9 samples cost the loop ~25 µs."""
-        law = ctrl.law
-        comp = (law.prediction_error, law.prediction_error_force, law.information_min_eig,
-                law.kept_directions) if law.composite else None
-        self.pub.publish_later(self._encode_tick, (
-            t, st, ref, out, tick.adapt_allowed, tick.armed, tick.nav_state, tick.landed_state, tick.failsafe,
-            custom_mode, dt, law.m_hat, law.J_hat, law.Sigma_hat, law.gains.enabled, comp, stats.compute_s,
-            stats.overruns, stats.steps, self.pub.dropped), 9 if out is not None else 5)
-
-    def _encode_tick(self, t, st, ref, out, adapt_allowed, armed, nav_state, landed_state, fs, custom_mode, dt,
-                     m_hat, J_hat, Sigma_hat, enabled, comp, compute_s, overruns, steps, dropped) -> list:
-        """The samples of one tick from `publish_tick`'s snapshot, in the order they always went out (pure)."""
+        """Every fcu/ topic of one control tick, queued in one burst (TelemetryPublisher.publish_many)."""
         ts = int(round(t * 1e6))
         items = [("state", self.e_state(ts, st.t_usec, 1, st.x, st.q, 1, st.v, st.w, NAN3, NAN3, NAN3, 0, 100))]
+        law = ctrl.law
         if out is not None:
             tr = out.tracking
             Rd = tr.Rd
@@ -102,17 +89,24 @@ class FcuTelemetry:
             Bflat = (0.0,) * 16
             motors = ZERO4
         items.append(("actuator_motors", self.e_mot(ts, st.t_usec, 0, motors + NAN8)))
-        eig4 = tuple(sorted(_eig_sym3(Sigma_hat) + (m_hat,)))
-        adapting = bool(out is not None and adapt_allowed and enabled)
-        if comp is not None:
-            items.append(("estimate", self.e_est(ts, m_hat, J_bar(J_hat), eig4, Bflat, adapting, 1, *comp)))
+        S = law.Sigma_hat
+        eig = _eig_sym3(S)
+        eig4 = tuple(sorted(eig + (law.m_hat,)))
+        adapting = bool(out is not None and tick.adapt_allowed and law.gains.enabled)
+        if law.composite:
+            items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 1,
+                                                 law.prediction_error, law.prediction_error_force,
+                                                 law.information_min_eig, law.kept_directions)))
         else:
-            items.append(("estimate", self.e_est(ts, m_hat, J_bar(J_hat), eig4, Bflat, adapting, 0, ZERO3, ZERO3,
-                                                 0.0, 0)))
-        items.append(("timing", self.e_tim(ts, dt, compute_s, overruns, steps, dropped)))
-        items.append(("status", self.e_sta(ts, armed, int(nav_state), custom_mode, fs.active, failsafe_bits(fs),
-                                           int(landed_state))))
-        return items
+            items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 0, ZERO3,
+                                                 ZERO3, 0.0, 0)))
+        # the drops counted once this tick's samples before it are queued (as when each was published in turn)
+        dropped = self.pub.dropped_after(len(items))
+        items.append(("timing", self.e_tim(ts, dt, stats.compute_s, stats.overruns, stats.steps, dropped)))
+        fs = tick.failsafe
+        items.append(("status", self.e_sta(ts, tick.armed, int(tick.nav_state), custom_mode, fs.active,
+                                           failsafe_bits(fs), int(tick.landed_state))))
+        self.pub.publish_many(items)
 
     def publish_failsafe(self, t, t_usec, motors, armed, nav_state, custom_mode, fs, landed_state) -> None:
         """Outside control ticks (the state feed is lost): fcu/actuator_motors with the safe command and

@@ -52,16 +52,6 @@ def drain_delay(since_s: float, period_s: float, quiet_s: float) -> float:
     return period_s + quiet_s - since_s
 
 
-def _evicted(q) -> int:
-    """How many samples the oldest queue entry holds (what appending to a full queue drops): 1, or n for a
-    publish_later entry; 0 if the drain thread just emptied the queue."""
-    try:
-        topic, payload = q[0]
-    except IndexError:
-        return 0
-    return payload[2] if topic is None else 1
-
-
 def cdr_encoding(key: str) -> zenoh.Encoding | None:
     """``application/cdr;<schema name>`` for a known geoadapt key, else None."""
     parts = split_key(key)
@@ -123,23 +113,24 @@ class TelemetryPublisher:
     def publish(self, topic: str, payload: bytes) -> None:
         """Queue ``payload`` for ``<prefix>/<topic>``. O(1), never blocks, never raises for a full queue."""
         q = self._queue
-        if len(q) == self.maxlen:  # the append below evicts the oldest entry (may over-count if the drain
-            self.dropped += _evicted(q)  # thread pops between this check and the append: no lock on the hot path)
+        if len(q) == self.maxlen:  # the append below evicts the oldest sample (may over-count by one if the
+            self.dropped += 1      # drain thread pops between this check and the append: no lock on the hot path)
         q.append((topic, payload))
         self._last_ns = _monotonic_ns()  # lets the drain thread phase-lock to the caller's bursts
 
-    def publish_later(self, make: Callable[..., list[tuple[str, Any]]], args: tuple, n: int) -> None:
-        """Queue ``n`` samples that the drain thread encodes: ``make(*args)`` returns their ``[(topic, payload)]``.
-
-        For a caller whose encoding is the dear part (the fcu's 9 samples a tick cost its loop ~25 µs to encode,
-        ~2 µs to queue so): ``args`` must be a snapshot (immutable values), ``make`` pure. Counted in samples as
-        :meth:`publish` counts them: an evicted entry drops its ``n``; a ``make`` that raises counts in
-        ``errors``."""
+    def publish_many(self, items: list[tuple[str, Any]]) -> None:
+        """Queue several ``(topic, payload)`` at once: one deque extend and one clock read for a whole tick's burst
+        (the fcu queues 9 samples a tick). Same drops and counts as calling :meth:`publish` for each."""
         q = self._queue
-        if len(q) == self.maxlen:  # the append below evicts the oldest entry (race as in publish)
-            self.dropped += _evicted(q)
-        q.append((None, (make, args, n)))
+        over = len(q) + len(items) - self.maxlen
+        if over > 0:
+            self.dropped += over
+        q.extend(items)
         self._last_ns = _monotonic_ns()
+
+    def dropped_after(self, n: int) -> int:
+        """``dropped`` as it will be once ``n`` more samples are queued (for a tick that reports it in a sample)."""
+        return self.dropped + max(0, len(self._queue) + n - self.maxlen)
 
     def flush(self) -> None:
         """Drain now instead of at the next phase-locked slot (costs the caller one thread wake-up, ~25 µs here)."""
@@ -183,23 +174,12 @@ class TelemetryPublisher:
                 topic, payload = popleft()
             except IndexError:
                 return
-            if topic is None:  # publish_later: encode here, off the caller's thread
-                make, args, _ = payload
-                try:
-                    samples = make(*args)
-                except Exception as exc:  # noqa: BLE001
-                    self.errors += 1
-                    self.last_error = exc
-                    continue
-            else:
-                samples = ((topic, payload),)
-            for topic, payload in samples:
-                try:
-                    self._publisher(topic).put(payload)
-                    self.published += 1
-                except Exception as exc:  # noqa: BLE001 - telemetry must never take the daemon down
-                    self.errors += 1
-                    self.last_error = exc
+            try:
+                self._publisher(topic).put(payload)
+                self.published += 1
+            except Exception as exc:  # noqa: BLE001 - telemetry must never take the daemon down
+                self.errors += 1
+                self.last_error = exc
 
     def _run(self) -> None:
         wait, clear, queue = self._wake.wait, self._wake.clear, self._queue
