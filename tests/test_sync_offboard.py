@@ -106,3 +106,40 @@ def test_commands_apply_at_their_stamps_and_a_silent_client_still_trips_the_fail
     assert t_last == pytest.approx(1.52, abs=1e-9)  # the last stamp, not when it happened to arrive
     assert t_lost - t_last == pytest.approx(1.0, abs=0.0021)  # COM_OF_LOSS_T on the vehicle clock (+ one tick)
     assert "sync_lapses=1" in fcu and codes == {"plant": 0, "fcu": 0}
+
+
+class _Mav:
+    def __init__(self):
+        self.commands = []
+
+    def command_long_send(self, target_system, target_component, command, confirmation, *params):
+        self.commands.append((command, confirmation))
+
+
+def test_a_lost_final_command_is_re_sent_although_the_newest_vehicle_times_are_lost_too():
+    """The synchronous client's re-send rule, against an fcu that computes a step only once it has a setpoint
+    stamped later (the synchronous rule) and a link that loses the messages showing the vehicle clock's last 40 ms:
+    a final command that is never answered is sent 1 + SYNC_RESENDS times, each re-send only once the clock seen
+    has passed its time; the stream ends once the re-sends are spent."""
+    from types import SimpleNamespace
+
+    from gcs_tools.flying.offboard_client import SYNC_RESENDS, OffboardClient
+
+    c = object.__new__(OffboardClient)  # the stream logic alone: no socket
+    mav = _Mav()
+    c.conn = SimpleNamespace(mav=mav)
+    c.target_system, c._acks, c.stream_late = 1, {}, (0.0, 0.0)
+    stamps = []
+    c.send_setpoint = lambda time_boot_ms, **_: stamps.append(time_boot_ms * 1000)
+    c.vehicle_ms = 0
+    end_us, hold = 1_000_000, 176
+    c.start_sync_stream(lambda s: {}, 20_000, 0.5, start_us=0, end_us=end_us, commands=[(end_us, hold, 1, 4, 3)])
+    for _ in range(2000):
+        fcu_us = max(stamps) - 2_000  # the last step the fcu can compute
+        c.vehicle_ms = max(0, fcu_us - 40_000) // 1000  # what reaches us
+        before = (len(stamps), len(mav.commands))
+        c._service_sync()
+        if (len(stamps), len(mav.commands)) == before:
+            break  # nothing sent: the fcu has nothing more to compute, and we nothing to answer
+    assert [m for m in mav.commands if m[0] == hold] == [(hold, k) for k in range(1 + SYNC_RESENDS)]
+    assert c._sync.resent == SYNC_RESENDS and max(stamps) > end_us

@@ -420,13 +420,16 @@ class OffboardClient:
     def _service_sync(self) -> None:
         st = self._sync
         v_us = self.vehicle_ms * 1000
-        # Past end_us the stream goes on to the next re-send of a command still unanswered: a synchronous fcu whose
-        # final Hold was lost holds the vehicle clock until it has setpoints, so without them the clock would never
-        # reach the re-send time. (Without loss these few setpoints are sent seconds before the fcu reaches the
-        # Hold and are applied at their stamps after it, in Hold, where they change nothing.)
+        # Past end_us the stream goes on to SYNC_RESEND_US past the next re-send of a command still unanswered: a
+        # synchronous fcu whose final Hold was lost holds the vehicle clock until it has setpoints, so without them
+        # the clock would never reach the re-send time; and we learn that time only from the fcu's messages, some of
+        # which a lossy link drops (one setpoint past it was too few: with 10 % loss the messages showing the
+        # clock's last 20 ms were lost, the re-send never came, and the fcu lapsed). (Without loss these setpoints
+        # are sent seconds before the fcu reaches the Hold and are applied at their stamps after it, in Hold,
+        # where they change nothing.)
         end_us = st.end_us
         if end_us is not None and st.unacked:
-            end_us = max(end_us, max(u[2] for u in st.unacked) + st.period_us)
+            end_us = max(end_us, max(u[2] for u in st.unacked) + SYNC_RESEND_US)
         while st.next_us <= v_us + st.lead_us and (end_us is None or st.next_us <= end_us):
             s = st.next_us
             if v_us - s > self.stream_late[0]:
