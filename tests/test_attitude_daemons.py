@@ -79,7 +79,7 @@ class Truth:
 def rig():
     from geoadapt.telemetry.session import open_session, tool_config
     cfg = load_config(DEFAULT, OVERRIDES)
-    hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+    hover = hover_thrust()
     with Daemons(config=DEFAULT, overrides=OVERRIDES) as d:
         session = open_session(tool_config(d.instance), timeout=20)
         assert session is not None
@@ -103,6 +103,22 @@ def attitude_sender(c):
         (send if "q" in kw else plain)(**kw)
     c.send_setpoint = dispatch
     return send
+
+
+def hover_thrust() -> float:
+    """The normalised thrust t that hovers the test vehicle: m g / (4 T_max) (f = 4 t T_max)."""
+    cfg = load_config(DEFAULT, OVERRIDES)
+    return cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+
+
+def enter_attitude_offboard(c, hover):
+    """Stream a level attitude at ``hover`` thrust, then OFFBOARD and arm (the stream is the offboard signal)."""
+    c.wait_vehicle(20)
+    attitude_sender(c)
+    c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
+    c.pump(0.1)
+    c.set_mode("OFFBOARD")
+    c.arm()
 
 
 def fly_until(c, t_end):
@@ -277,19 +293,13 @@ def test_the_estimator_health_monitor_holds_in_attitude_flight():
     at 1 rad/s, the yaw-rate feed-forward with it): Σ̂ reaches a bound (in process: 0.4 s after the turn starts) and
     the health monitor trips as in the position mode (the failsafe STATUSTEXT, adaptation stopped, the estimate put
     back); the flight goes on in OFFBOARD."""
-    cfg = load_config(DEFAULT, OVERRIDES)
-    hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+    hover = hover_thrust()
     tilt = math.radians(10.0)
     est = ["fcu.adaptation.gamma_inertia=100", "fcu.adaptation.inertia_eig_bounds=[0.0049, 0.0651]"]
     with Daemons(config=DEFAULT, overrides=OVERRIDES + est) as d:
         c = OffboardClient(offboard_url(d.instance))
         try:
-            c.wait_vehicle(20)
-            attitude_sender(c)
-            c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
-            c.pump(0.1)
-            c.set_mode("OFFBOARD")
-            c.arm()
+            enter_attitude_offboard(c, hover)
             fly_until(c, c.vehicle_time_s + 0.3)
             c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, t), thrust=hover / math.cos(tilt), mask=3,
                                           rates=(0.0, 0.0, 1.0)), rate_hz=50.0, t0_s=c.vehicle_time_s)
@@ -306,8 +316,7 @@ def test_the_estimator_health_monitor_holds_in_attitude_flight():
 def test_a_fence_breach_in_attitude_flight_takes_the_fence_action():
     """A 15° roll towards a fence 3 m east (fcu.geofence.box_max): the breach monitor predicts the stop from the
     vehicle's own motion, takes GF_ACTION (Hold) and the vehicle, from the plant's truth, stays inside."""
-    cfg = load_config(DEFAULT, OVERRIDES)
-    hover = cfg["vehicle.mass"] * cfg["world.gravity"] / (4 * cfg["vehicle.rotor.max_thrust"])
+    hover = hover_thrust()
     tilt = math.radians(15.0)
     fence = ["fcu.geofence.box_min=[-50.0, -50.0, -30.0]", "fcu.geofence.box_max=[50.0, 3.0, 0.5]"]
     with Daemons(config=DEFAULT, overrides=OVERRIDES + fence) as d:
@@ -317,12 +326,7 @@ def test_a_fence_breach_in_attitude_flight_takes_the_fence_action():
         truth = Truth(session, d.instance)
         c = OffboardClient(offboard_url(d.instance))
         try:
-            c.wait_vehicle(20)
-            attitude_sender(c)
-            c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
-            c.pump(0.1)
-            c.set_mode("OFFBOARD")
-            c.arm()
+            enter_attitude_offboard(c, hover)
             t0 = c.vehicle_time_s
             c.start_stream(lambda t: dict(q=quat_rpy(tilt, 0.0, 0.0), thrust=hover / math.cos(tilt)), rate_hz=50.0)
             fly_until(c, t0 + 4.0)
