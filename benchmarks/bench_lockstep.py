@@ -1,7 +1,9 @@
 """Two-process lockstep throughput (and a free-running real-time flight) over MAVLink/UDP.
 
 Starts the real `plant` and `fcu` daemons, flies the seed trajectory through the offboard client and reports the
-plant's real-time factor (simulated seconds per wall second) and the fcu's per-step compute time.
+plant's real-time factor (simulated seconds per wall second), the fcu's per-step compute time, and the CPU time each
+process used during the flight (fcu, plant, and this process: the offboard client), in total and per control step,
+which says where a lockstep step's wall time goes.
 
 Run:  .venv/bin/python benchmarks/bench_lockstep.py --duration 30            # lockstep, as fast as possible
       .venv/bin/python benchmarks/bench_lockstep.py --free-running --duration 20   # real time, period statistics
@@ -19,6 +21,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from daemons import SEED, Daemons  # noqa: E402
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far, all its threads (/proc/PID/stat fields 14, 15)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> int:
@@ -49,9 +58,14 @@ def main() -> int:
         c = OffboardClient(offboard_url(d.instance))
         c.wait_vehicle(20)
         c.wait_vehicle_time(1.0)
+        pids = {"fcu": d.procs["fcu"].pid, "plant": d.procs["plant"].pid}
+        cpu0 = {k: _cpu_s(pid) for k, pid in pids.items()}
+        client0 = time.process_time()
         wall0 = time.monotonic()
         summary = fly_trajectory(c, reference_from_config(cfg), args.duration)
         wall = time.monotonic() - wall0
+        cpu = {k: round(_cpu_s(pid) - cpu0[k], 2) for k, pid in pids.items()}
+        cpu["client"] = round(time.process_time() - client0, 2)
         c.close()
         if sub is not None:
             from geoadapt.telemetry.types import TOPIC_TYPES
@@ -69,6 +83,8 @@ def main() -> int:
            "flight_vehicle_s": args.duration, "flight_wall_s": round(wall, 2),
            "real_time_factor_flight": round(args.duration / wall, 2),
            "plant_mean_real_time_factor": stats.get("mean_real_time_factor"), "stalls": stats.get("stalls"),
+           "cpu_s": cpu, "cpu_us_per_step": {k: round(v / (args.duration * cfg["fcu.rate_hz"]) * 1e6, 1)
+                                                for k, v in cpu.items()},
            "fcu": line.split("exiting: ", 1)[1], "m_hat": summary["final_mass_estimate_kg"],
            "rms_error_last10s_m": summary["rms_position_error_last10s_m"]}
     if periods:
