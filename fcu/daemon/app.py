@@ -52,6 +52,8 @@ from fcu.core.attitude_control import AttitudeTrackingController
 from fcu.core.controller import AdaptiveGeometricController, composite_gains_from_config
 from fcu.core.safe_command import safe_motor_commands
 from geoadapt.config import ConfigError
+from geoadapt.spin import describe as describe_spin
+from geoadapt.spin import lockstep_spin_s, usable_cpus
 
 from .gcs_port import GcsPort
 from .mission_manager import MissionManager
@@ -134,7 +136,9 @@ class FcuApp:
         self.descent_accel_g = cfg["fcu.state_lost.descent_accel_g"]
         self.descent_speed = cfg["fcu.state_lost.descent_speed"]
         self.allowed_sysids = frozenset(int(round(x)) for x in cfg["fcu.gcs.allowed_sysids"])
-        self.spin_s = cfg["fcu.spin_s"]
+        self.spin_s = cfg["fcu.spin_s"]  # free-running: the deadline's last stretch is spun out
+        self.spin_mode, self.cpus = cfg["fcu.lockstep_spin"], usable_cpus()
+        self.lockstep_spin_s = lockstep_spin_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
         self.sync = (SyncOffboard(cfg["fcu.offboard.sync_timeout_s"], cfg["fcu.offboard.sync_start_timeout_s"])
                      if cfg["fcu.offboard.synchronous"] and self.lockstep else None)
         self._sync_ignored = cfg["fcu.offboard.synchronous"] and not self.lockstep
@@ -248,7 +252,8 @@ class FcuApp:
         eps = ", ".join(f"{l.name} {l.ep.local_addr[0]}:{l.ep.local_addr[1]} -> "
                         + ",".join(f"{h}:{p}" for h, p in l.ep.remotes)
                         + (" (MAVLink 2 signing)" if l.codec.signing_enabled else "") for l in self.links)
-        mode = "lockstep" if self.lockstep else f"free-running at {self.rate_hz} Hz"
+        mode = ("lockstep, " + describe_spin(self.spin_mode, self.lockstep_spin_s, self.cpus) if self.lockstep
+                else f"free-running at {self.rate_hz} Hz")
         if self.sync is not None:
             mode += ", synchronous offboard"
         tel = self.telemetry.endpoint if self.telemetry else "off"
@@ -335,7 +340,7 @@ class FcuApp:
                 continue
             # Busy-poll the plant socket briefly (its next state usually comes within ~50 µs), then sleep; a state
             # held for the synchronous client waits on the GCS links instead.
-            ready = self._pending is None and self._spin(plant_fd, self.spin_s)
+            ready = self._pending is None and self._spin(plant_fd, self.lockstep_spin_s)
             if not ready:
                 timeout = SAFE_RESEND_S if self.state_lost else SYNC_POLL_S if self._pending is not None else 0.05
                 try:  # wake up often enough for the safe command while the feed is lost

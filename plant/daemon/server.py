@@ -50,7 +50,8 @@ lost): then it is that state's answer like any other. Time passing without the f
 free-running case below, where the safe command is what holds the vehicle up. With a configured
 ``plant.fcu_address`` the first state goes out at once and is re-sent that way until the fcu answers. After
 each send the plant busy-polls the socket for ``plant.spin_s`` (300 us; the answer usually comes within
-~50 us of fcu compute), then sleeps in select(). Speed factor ``plant.speed_factor``: 0 = as
+~50 us of fcu compute) when ``plant.lockstep_spin`` lets it (auto: with at least 4 usable CPUs, geoadapt/spin.py),
+then sleeps in select(). Speed factor ``plant.speed_factor``: 0 = as
 fast as possible; k > 0 = simulated time runs at k x wall time (the next state waits for the wall deadline
 origin + t / k; never when behind; more than 0.1 s behind re-bases the origin instead of sprinting).
 
@@ -78,6 +79,8 @@ from typing import Any, Callable
 
 from geoadapt.mavlink_codec import MavCodec, mavlink2
 from geoadapt.plant_link import MSG_ID_HIL_ACTUATOR_CONTROLS, decode_actuators, encode_odometry
+from geoadapt.spin import describe as describe_spin
+from geoadapt.spin import lockstep_spin_s, usable_cpus
 from geoadapt.udp import UdpEndpoint
 
 from .lockstep import Lockstep, Pacer, RateMeter, period_us_for
@@ -138,7 +141,9 @@ class PlantServer:
         self.period_us = period_us_for(self.rate_hz)
         self.dt = self.period_us * 1e-6
         self.speed_factor = float(cfg["plant.speed_factor"])
-        self.spin_s = float(cfg["plant.spin_s"])
+        self.spin_s = float(cfg["plant.spin_s"])  # free-running deadlines and the pacer's last stretch
+        self.spin_mode, self.cpus = cfg["plant.lockstep_spin"], usable_cpus()
+        self.answer_spin_s = lockstep_spin_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
         self.machine = Lockstep(self.period_us, float(cfg["plant.lockstep_timeout_s"]))
         self.pacer = Pacer(self.speed_factor)
         self.hold = CommandHold(float(cfg["plant.command_timeout_s"]))
@@ -189,7 +194,9 @@ class PlantServer:
             speed = "real time"
         return (
             f"plant instance {self.instance}: plant link udp {format_addr((host, port))} (fcu: {fcu}), "
-            f"sysid {self.sysid} compid {self.compid}, {self.mode_name}, speed {speed}, "
+            f"sysid {self.sysid} compid {self.compid}, {self.mode_name}"
+            + (f" ({describe_spin(self.spin_mode, self.answer_spin_s, self.cpus)})" if self.lockstep else "")
+            + f", speed {speed}, "
             f"rate {self.rate_hz} Hz (period {self.period_us} us), telemetry {self.telemetry.describe()}"
         )
 
@@ -489,6 +496,7 @@ class PlantServer:
         m = self.machine
         clock = self.clock
         spin = self.spin_s
+        answer_spin = self.answer_spin_s
         pacer = self.pacer
         need_send = True
         while not should_stop():
@@ -522,8 +530,8 @@ class PlantServer:
             timeout = min(m.deadline(), self._next_hk) - now
             if timeout > 0.0:
                 # spin only right after a send: that is when the answer comes (~50 us of fcu compute)
-                since = now - m.sent_at if m.sent_at is not None else spin
-                self._wait_and_drain(timeout, spin - since if since < spin else 0.0)
+                since = now - m.sent_at if m.sent_at is not None else answer_spin
+                self._wait_and_drain(timeout, answer_spin - since if since < answer_spin else 0.0)
             if m.answered:
                 (controls, armed), stalled_for = m.advance()
                 if stalled_for is not None:
