@@ -81,10 +81,21 @@ class LoopStats:
         self.sum_compute_s = 0.0
         self._last_wall = None
         self._cpu0 = 0.0
+        self.first_cpu = None  # (loop thread, whole process) CPU time at the first step
 
     def start(self) -> None:
         """Mark the start of a step's computation (thread CPU time)."""
         self._cpu0 = time.thread_time()
+        if self.first_cpu is None:
+            self.first_cpu = (self._cpu0, time.process_time())
+
+    def cpu_per_step_us(self) -> tuple[float, float]:
+        """CPU µs per step since the first step: the loop's thread (waits, GCS links, steps, queueing telemetry)
+        and the whole process (with the telemetry drain thread and zenoh's threads). Call on the loop's thread."""
+        if self.first_cpu is None or self.steps < 2:
+            return math.nan, math.nan
+        n = self.steps - 1  # the first step's own CPU is not counted (it starts the clocks)
+        return (1e6 * (time.thread_time() - self.first_cpu[0]) / n, 1e6 * (time.process_time() - self.first_cpu[1]) / n)
 
     def tick(self, wall_start: float, wall_end: float, budget_s: float) -> None:
         if self._last_wall is not None:
@@ -338,20 +349,19 @@ class FcuApp:
             self._wall_duties(wall)
             if self._pending is not None and self._step_pending(wall):
                 continue
-            # Busy-poll the plant socket briefly (its next state usually comes within ~50 µs), then sleep; a state
-            # held for the synchronous client waits on the GCS links instead.
-            ready = self._pending is None and self._spin(plant_fd, self.lockstep_spin_s)
-            if not ready:
+            # Busy-poll the sockets briefly where a core is free for it (fcu.lockstep_spin, geoadapt/spin.py),
+            # then sleep; a state held for the synchronous client waits on the GCS links instead.
+            r = self._spin(fds, self.lockstep_spin_s) if self._pending is None else None
+            if not r:
                 timeout = SAFE_RESEND_S if self.state_lost else SYNC_POLL_S if self._pending is not None else 0.05
                 try:  # wake up often enough for the safe command while the feed is lost
                     r, _, _ = select.select(fds, [], [], timeout)
                 except InterruptedError:
                     continue
-                ready = bool(r)
-            if not ready:
+            if not r:
                 continue
-            self._service_gcs()
-            st = self.plant.poll()
+            self._service_gcs(r)  # only the links select() found readable: an empty read is a syscall too
+            st = self.plant.poll() if plant_fd in r else None
             if st is not None:
                 if self.sync is None:
                     self._on_state(st, budget_s=0.0)
@@ -398,7 +408,7 @@ class FcuApp:
                 except InterruptedError:
                     r = []
                 if r:
-                    self._service_gcs()
+                    self._service_gcs(r)
             while time.monotonic() < next_t:
                 pass
             wall = time.monotonic()
@@ -422,15 +432,16 @@ class FcuApp:
                 self._step(self.state, self.vehicle_t, dt, wall, budget_s=period)
 
     @staticmethod
-    def _spin(fd, spin_s) -> bool:
+    def _spin(fds, spin_s) -> list:
+        """Busy-poll ``fds`` for up to ``spin_s``: the readable ones, or [] (at once when ``spin_s`` is 0)."""
         if spin_s <= 0:
-            return False
+            return []
         end = time.perf_counter() + spin_s
         while time.perf_counter() < end:
-            r, _, _ = select.select([fd], [], [], 0)
+            r, _, _ = select.select(fds, [], [], 0)
             if r:
-                return True
-        return False
+                return r
+        return []
 
     def _state_back(self):
         self.state_lost = False
@@ -550,8 +561,11 @@ class FcuApp:
         self.streams.heartbeats()
 
     # ---- GCS side (receiver.py in, streams.py out) ---------------------------------------------------
-    def _service_gcs(self) -> None:
+    def _service_gcs(self, readable=None) -> None:
+        """Read and handle what the GCS links received: every link, or those whose fd is in ``readable``."""
         for link in self.links:
+            if readable is not None and link.fileno() not in readable:
+                continue
             try:
                 received = link.receive()
             except Exception as e:  # a daemon never dies of its input
@@ -691,10 +705,12 @@ class FcuApp:
                 rej[f"{l.name}.{k}"] = v
         for k, v in self.plant.rejects().items():
             rej[f"plant.{k}"] = v
+        loop_cpu, proc_cpu = self.stats.cpu_per_step_us()
         return (f"fcu instance {self.instance} exiting: steps={self.stats.steps} t={self.vehicle_t:.3f} s "
                 f"overruns={self.stats.overruns} mean_compute_us={1e6 * self.stats.sum_compute_s / max(1, self.stats.steps):.1f} "
                 f"max_compute_us={1e6 * self.stats.max_compute_s:.0f} "
-                f"max_compute_cpu_us={1e6 * self.stats.max_compute_cpu_s:.0f} plant_duplicates={self.plant.duplicates} "
+                f"max_compute_cpu_us={1e6 * self.stats.max_compute_cpu_s:.0f} "
+                f"cpu_us_per_step={loop_cpu:.1f}/{proc_cpu:.1f} plant_duplicates={self.plant.duplicates} "
                 f"plant_reordered={self.plant.reordered} "
                 f"plant_restarts={self.plant.restarts} safe_commands={self.safe_sends} "
                 f"adapt_saturated_skips={self.ctrl.saturated_skips} adapt_limited={self.ctrl.law.limited_steps} "
