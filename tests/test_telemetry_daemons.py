@@ -170,3 +170,36 @@ def test_plant_keys_come_back_after_an_fcu_restart():
             assert f"geoadapt/{n}/alive/plant" in alive, alive
         finally:
             s.close()
+
+
+def test_a_topic_subscribed_mid_flight_gets_every_step_from_then_on():
+    """The fcu encodes only the topics someone subscribes to (TelemetryPublisher.wants): a tool subscribed to one
+    topic gets it every control step, and one that subscribes to another topic mid-flight gets that topic every
+    step from its first sample on."""
+    from geoadapt.telemetry.publisher import TelemetrySubscriber
+    from geoadapt.telemetry.session import open_session
+    from geoadapt.telemetry.types import TOPIC_TYPES
+
+    with Daemons() as d:
+        session = open_session(tool_config(d.instance), timeout=20)
+        assert session is not None
+        try:
+            est = TelemetrySubscriber(session, f"geoadapt/{d.instance}/fcu/estimate")
+            c = OffboardClient(offboard_url(d.instance))
+            try:
+                c.wait_vehicle(20)
+                c.wait_vehicle_time(1.0)
+                state = TelemetrySubscriber(session, f"geoadapt/{d.instance}/fcu/state")
+                c.wait_vehicle_time(c.vehicle_ms * 1e-3 + 2.0)
+                state.close()
+                est.close()
+            finally:
+                c.close()
+        finally:
+            session.close()
+    e_t = [TOPIC_TYPES["fcu/estimate"].decode(p)["timestamp"] for _k, p, _r in est.drain()]
+    s_t = [TOPIC_TYPES["fcu/state"].decode(p)["timestamp"] for _k, p, _r in state.drain()]
+    assert len(e_t) > 1000 and len(s_t) > 500
+    assert np.all(np.diff(e_t) == 2000), "an estimate sample was lost"
+    assert np.all(np.diff(s_t) == 2000), "a state sample was lost after the first"
+    assert s_t[0] > e_t[0] and set(s_t) <= set(e_t)

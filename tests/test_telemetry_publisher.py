@@ -245,3 +245,41 @@ def test_a_caller_that_never_pauses_is_still_drained():
         assert pub.close(timeout=5)
     assert published_while_busy > 0
     assert pub.published == n and pub.dropped == 0
+
+
+def _until(cond, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return cond()
+
+
+def test_wants_follows_the_subscribers_that_match_a_topic():
+    """`wants(topic)` (the fcu skips encoding what nobody receives) is False with no subscriber, True once one
+    matches (an exact key or a wildcard, from a client behind the router), False again when it leaves; and a
+    topic the publisher never declared is always wanted."""
+    port_base = free_port_base()
+    router = zenoh.open(daemon_config(0, "fcu", port_base))
+    try:
+        pub = TelemetryPublisher(router, "geoadapt/0/fcu")
+        tool = zenoh.open(tool_config(0, port_base))
+        try:
+            pub.declare(["timing", "status"])
+            assert _until(lambda: pub.wanted.keys() >= {"timing", "status"})
+            assert not pub.wants("timing") and not pub.wants("status")
+            assert pub.wants("never_declared")
+            one = TelemetrySubscriber(tool, "geoadapt/0/fcu/timing")
+            assert _until(lambda: pub.wants("timing"))
+            assert not pub.wants("status")
+            every = TelemetrySubscriber(tool, "geoadapt/0/**")
+            assert _until(lambda: pub.wants("status"))
+            every.close()
+            assert _until(lambda: not pub.wants("status"))
+            assert pub.wants("timing")
+            one.close()
+            assert _until(lambda: not pub.wants("timing"))
+        finally:
+            assert pub.close()
+            tool.close()
+    finally:
+        router.close()

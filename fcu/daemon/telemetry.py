@@ -67,46 +67,61 @@ class FcuTelemetry:
         self.log = log
 
     def publish_tick(self, t, st, ref, out, tick, ctrl, stats, dt, custom_mode=0) -> None:
-        """Every fcu/ topic of one control tick, queued in one burst (TelemetryPublisher.publish_many)."""
+        """Every fcu/ topic of one control tick that a subscriber matches (TelemetryPublisher.wants: a sample
+        nobody receives is not encoded), queued in one burst (TelemetryPublisher.publish_many)."""
+        want = self.pub.wanted.get
         ts = int(round(t * 1e6))
-        items = [("state", self.e_state(ts, st.t_usec, 1, st.x, st.q, 1, st.v, st.w, NAN3, NAN3, NAN3, 0, 100))]
+        items = []
+        if want("state", True):
+            items.append(("state", self.e_state(ts, st.t_usec, 1, st.x, st.q, 1, st.v, st.w, NAN3, NAN3, NAN3, 0,
+                                                100)))
         law = ctrl.law
         if out is not None:
             tr = out.tracking
-            Rd = tr.Rd
-            b1 = (math.cos(ref.yaw), math.sin(ref.yaw), 0.0)
             mix = out.mix
-            items += (("reference", self.e_ref(ts, ref.x, ref.v, ref.a, ref.j, ref.yaw, ref.yaw_rate)),
-                      ("attitude_reference", self.e_att(ts, b1, Rd[0] + Rd[1] + Rd[2], tr.Omega_d, tr.Omega_d_dot)),
-                      ("errors", self.e_err(ts, tr.e_x, tr.e_v, tr.e_R, tr.e_W, out.e1, out.e2)),
-                      ("control", self.e_ctl(ts, tr.f, tr.M, mix.thrusts, mix.commands, mix.saturated,
-                                             mix.yaw_limited)))
-            B = out.B3
-            Bflat = (B[0][0], B[0][1], B[0][2], 0.0, B[1][0], B[1][1], B[1][2], 0.0, B[2][0], B[2][1], B[2][2], 0.0,
-                     0.0, 0.0, 0.0, out.B44)
+            if want("reference", True):
+                items.append(("reference", self.e_ref(ts, ref.x, ref.v, ref.a, ref.j, ref.yaw, ref.yaw_rate)))
+            if want("attitude_reference", True):
+                Rd = tr.Rd
+                b1 = (math.cos(ref.yaw), math.sin(ref.yaw), 0.0)
+                items.append(("attitude_reference", self.e_att(ts, b1, Rd[0] + Rd[1] + Rd[2], tr.Omega_d,
+                                                               tr.Omega_d_dot)))
+            if want("errors", True):
+                items.append(("errors", self.e_err(ts, tr.e_x, tr.e_v, tr.e_R, tr.e_W, out.e1, out.e2)))
+            if want("control", True):
+                items.append(("control", self.e_ctl(ts, tr.f, tr.M, mix.thrusts, mix.commands, mix.saturated,
+                                                    mix.yaw_limited)))
             motors = mix.commands
         else:
-            Bflat = (0.0,) * 16
             motors = ZERO4
-        items.append(("actuator_motors", self.e_mot(ts, st.t_usec, 0, motors + NAN8)))
-        S = law.Sigma_hat
-        eig = _eig_sym3(S)
-        eig4 = tuple(sorted(eig + (law.m_hat,)))
-        adapting = bool(out is not None and tick.adapt_allowed and law.gains.enabled)
-        if law.composite:
-            items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 1,
-                                                 law.prediction_error, law.prediction_error_force,
-                                                 law.information_min_eig, law.kept_directions)))
-        else:
-            items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 0, ZERO3,
-                                                 ZERO3, 0.0, 0)))
-        # the drops counted once this tick's samples before it are queued (as when each was published in turn)
-        dropped = self.pub.dropped_after(len(items))
-        items.append(("timing", self.e_tim(ts, dt, stats.compute_s, stats.overruns, stats.steps, dropped)))
-        fs = tick.failsafe
-        items.append(("status", self.e_sta(ts, tick.armed, int(tick.nav_state), custom_mode, fs.active,
-                                           failsafe_bits(fs), int(tick.landed_state))))
-        self.pub.publish_many(items)
+        if want("actuator_motors", True):
+            items.append(("actuator_motors", self.e_mot(ts, st.t_usec, 0, motors + NAN8)))
+        if want("estimate", True):
+            if out is not None:
+                B = out.B3
+                Bflat = (B[0][0], B[0][1], B[0][2], 0.0, B[1][0], B[1][1], B[1][2], 0.0, B[2][0], B[2][1], B[2][2],
+                         0.0, 0.0, 0.0, 0.0, out.B44)
+            else:
+                Bflat = (0.0,) * 16
+            eig4 = tuple(sorted(_eig_sym3(law.Sigma_hat) + (law.m_hat,)))
+            adapting = bool(out is not None and tick.adapt_allowed and law.gains.enabled)
+            if law.composite:
+                items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 1,
+                                                     law.prediction_error, law.prediction_error_force,
+                                                     law.information_min_eig, law.kept_directions)))
+            else:
+                items.append(("estimate", self.e_est(ts, law.m_hat, J_bar(law.J_hat), eig4, Bflat, adapting, 0,
+                                                     ZERO3, ZERO3, 0.0, 0)))
+        if want("timing", True):
+            # the drops counted once this tick's samples before it are queued (as when each was published in turn)
+            dropped = self.pub.dropped_after(len(items))
+            items.append(("timing", self.e_tim(ts, dt, stats.compute_s, stats.overruns, stats.steps, dropped)))
+        if want("status", True):
+            fs = tick.failsafe
+            items.append(("status", self.e_sta(ts, tick.armed, int(tick.nav_state), custom_mode, fs.active,
+                                               failsafe_bits(fs), int(tick.landed_state))))
+        if items:
+            self.pub.publish_many(items)
 
     def publish_failsafe(self, t, t_usec, motors, armed, nav_state, custom_mode, fs, landed_state) -> None:
         """Outside control ticks (the state feed is lost): fcu/actuator_motors with the safe command and

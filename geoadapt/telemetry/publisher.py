@@ -98,6 +98,9 @@ class TelemetryPublisher:
         self._priority = priority
         self._queue: deque[tuple[str, Any]] = deque(maxlen=maxlen)
         self._publishers: dict[str, Any] = {}
+        self._listeners: list[Any] = []
+        # topic -> "a subscriber matches it now", kept by zenoh matching listeners (see `wanted`)
+        self.wanted: dict[str, bool] = {}
         self._declare_lock = threading.Lock()
         self._wake = threading.Event()
         self._stopping = False
@@ -145,6 +148,13 @@ class TelemetryPublisher:
         for t in topics:
             self._publisher(t)
 
+    def wants(self, topic: str) -> bool:
+        """Does a subscriber (local, a peer's, or one behind a router) match ``topic`` now? A caller may skip
+        encoding a sample nobody would receive: zenoh drops it at the publisher anyway. Kept current by a matching
+        listener per declared topic (zenoh ``Publisher.declare_matching_listener``): a subscriber declared mid-run
+        gets samples from the moment zenoh routes them to it, as without the check. Undeclared topic: True."""
+        return self.wanted.get(topic, True)
+
     def matching(self, topics: list[str] | tuple[str, ...]) -> bool:
         """True when every topic's publisher has a matching subscriber (declares them if needed)."""
         return all(self._publisher(t).matching_status.matching for t in topics)
@@ -164,6 +174,19 @@ class TelemetryPublisher:
             if enc is not None:
                 kwargs["encoding"] = enc
             pub = self._session.declare_publisher(key, **kwargs)
+            wanted = self.wanted
+
+            def on_matching(_status: Any, pub: Any = pub, topic: str = topic) -> None:
+                try:  # read the status now rather than the event's: two quick changes cannot leave it stale
+                    wanted[topic] = bool(pub.matching_status.matching)
+                except Exception:  # noqa: BLE001 - undeclared meanwhile: publish as without the check
+                    wanted[topic] = True
+
+            try:
+                self._listeners.append(pub.declare_matching_listener(on_matching))
+                on_matching(None)
+            except Exception:  # noqa: BLE001 - no matching status: publish everything
+                wanted[topic] = True
             self._publishers[topic] = pub
             return pub
 
@@ -215,6 +238,12 @@ class TelemetryPublisher:
         self._thread.join(timeout)
         if self._thread.is_alive():
             return False
+        for listener in self._listeners:
+            try:
+                listener.undeclare()
+            except Exception:  # noqa: BLE001 - the session may already be closed
+                pass
+        self._listeners.clear()
         for pub in self._publishers.values():
             try:
                 pub.undeclare()
