@@ -7,7 +7,9 @@ vehicle time only).
 
 Prints one JSON document: per run the wall time, the 1-minute load average before and after, and per variant its
 real-time factor, the wall time the fcu spent waiting for its synchronous client (boot hold included), the headline
-error and m̂; and "identical": whether every run's flight figures equal the first run's bit for bit. ``--burners N``
+error and m̂; the CPU seconds each kind of process used (fcu and plant per variant, the recorder, the variants'
+workers that run the offboard clients, `gcs run` itself; read from /proc every 0.3 s, so a process's last 0.3 s
+may be missing); and "identical": whether every run's flight figures equal the first run's bit for bit. ``--burners N``
 runs N CPU-burning processes alongside (a loaded machine on purpose).
 """
 from __future__ import annotations
@@ -26,6 +28,59 @@ FIGURES = ("rms_position_error_last10s_m", "fcu_reference_rms_position_error_las
            "final_mass_estimate_kg", "final_inertia_estimate", "final_divergence", "min_eig_P_hat")
 
 
+CPU_POLL_S = 0.3
+
+
+def _role(pid: str) -> str | None:
+    """What a process of this run is, from its command line: fcu / plant (":variant"), recorder, gcs-run, or
+    worker (the variant's process that flies it: the offboard client); None for anything else."""
+    try:
+        with open(f"/proc/{pid}/cmdline") as fh:
+            argv = fh.read().split("\0")
+    except OSError:
+        return None
+    line = " ".join(argv)
+    if "fcu.daemon.main" in line:
+        role = "fcu"
+    elif "plant.daemon.main" in line:
+        role = "plant"
+    elif "gcs_tools.cli record" in line:
+        return "recorder"
+    elif "gcs_tools.cli run" in line:
+        return "gcs-run"
+    elif "multiprocessing" in line:
+        return "worker"
+    else:
+        return None
+    return role + (":" + argv[argv.index("--variant") + 1] if "--variant" in argv else "")
+
+
+def _sample_cpu(seen: dict, root: int) -> None:
+    """Update ``seen[pid] = (role, utime + stime s)`` for every descendant of process ``root`` now alive
+    (/proc/PID/stat; other processes on the machine, e.g. another test run's daemons, are not counted)."""
+    hz = os.sysconf("SC_CLK_TCK")
+    stats = {}
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                with open(f"/proc/{pid}/stat") as fh:
+                    stats[pid] = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                pass
+    for pid, f in stats.items():
+        if pid == str(root):
+            seen[pid] = ("gcs-run", (int(f[11]) + int(f[12])) / hz)
+            continue
+        up, hops = f[1], 0  # field 4: the parent's pid
+        while up not in (str(root), "0", "1") and up in stats and hops < 16:
+            up, hops = stats[up][1], hops + 1
+        if up != str(root):
+            continue
+        role = seen[pid][0] if pid in seen else _role(pid)
+        if role is not None:
+            seen[pid] = (role, (int(f[11]) + int(f[12])) / hz)
+
+
 def one_run(args, out) -> dict:
     cmd = [sys.executable, "-m", "gcs_tools.cli", "run", args.scenario, "--out", out, "--quiet"]
     if args.instance is not None:
@@ -40,15 +95,26 @@ def one_run(args, out) -> dict:
     try:
         load0 = os.getloadavg()[0]
         t0 = time.monotonic()
-        r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        with tempfile.TemporaryFile("w+") as so, tempfile.TemporaryFile("w+") as se:
+            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=so, stderr=se, text=True)
+            cpu: dict[str, tuple[str, float]] = {}
+            while proc.poll() is None:  # the CPU each descendant has used, read until it is gone
+                _sample_cpu(cpu, proc.pid)
+                time.sleep(CPU_POLL_S)
+            so.seek(0), se.seek(0)
+            r = subprocess.CompletedProcess(cmd, proc.returncode, so.read(), se.read())
         wall = time.monotonic() - t0
         load1 = os.getloadavg()[0]
     finally:
         for b in burners:
             b.kill()
             b.wait()
+    by_role: dict[str, float] = {}
+    for role, used in cpu.values():
+        by_role[role] = round(by_role.get(role, 0.0) + used, 2)
     doc = {"wall_s": round(wall, 2), "exit": r.returncode, "load_before": load0, "load_after": load1,
-           "burners": args.burners}
+           "burners": args.burners, "cpu_s": dict(sorted(by_role.items())),
+           "cpu_s_total": round(sum(by_role.values()), 2)}
     try:
         with open(os.path.join(out, "summary.json")) as fh:
             summary = json.load(fh)

@@ -36,6 +36,9 @@ def main() -> int:
     ap.add_argument("--free-running", action="store_true", help="free-running fcu and plant at real time")
     ap.add_argument("--no-telemetry", action="store_true")
     ap.add_argument("--set", action="append", default=[], help="extra config override for both daemons")
+    ap.add_argument("--subscribe", action="store_true",
+                    help="subscribe to every key of the pair (geoadapt/N/**, as `gcs run`'s recorder does) from a "
+                         "`gcs record` process writing to /dev/null, so that every topic is published")
     args = ap.parse_args()
     from fcu.core.reference import reference_from_config
     from gcs_tools.flying.flight import fly_trajectory
@@ -55,6 +58,12 @@ def main() -> int:
             from geoadapt.telemetry.session import open_session, tool_config
             session = open_session(tool_config(d.instance), timeout=20)
             sub = TelemetrySubscriber(session, f"geoadapt/{d.instance}/fcu/timing")
+        rec = None
+        if args.subscribe:
+            import subprocess
+            rec = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "record", "/dev/null", "--instance",
+                                    str(d.instance), "--compression", "none"], cwd=ROOT,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         c = OffboardClient(offboard_url(d.instance))
         c.wait_vehicle(20)
         c.wait_vehicle_time(1.0)
@@ -67,6 +76,9 @@ def main() -> int:
         cpu = {k: round(_cpu_s(pid) - cpu0[k], 2) for k, pid in pids.items()}
         cpu["client"] = round(time.process_time() - client0, 2)
         c.close()
+        if rec is not None:
+            rec.terminate()
+            rec.wait(20)
         if sub is not None:
             from geoadapt.telemetry.types import TOPIC_TYPES
             dec = TOPIC_TYPES["fcu/timing"].decode
