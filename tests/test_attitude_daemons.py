@@ -116,7 +116,9 @@ def enter_attitude_offboard(c, hover):
     c.wait_vehicle(20)
     attitude_sender(c)
     c.start_stream(lambda t: dict(q=(1.0, 0.0, 0.0, 0.0), thrust=hover), rate_hz=50.0)
-    c.pump(0.1)
+    # the vehicle's clock runs once the plant feeds the fcu (a HEARTBEAT alone can come first on a loaded
+    # machine: arming then is refused, "no vehicle state")
+    c.wait_vehicle_time(c.vehicle_time_s + 0.1)
     c.set_mode("OFFBOARD")
     c.arm()
 
