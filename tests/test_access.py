@@ -22,6 +22,7 @@ def test_commands_from_systems_not_allowed_are_ignored_and_counted():
         friend = OffboardClient(offboard_url(d.instance), source_system=200)
         try:
             friend.wait_vehicle(20)
+            friend.wait_vehicle_time(0.1)  # the plant feeds the fcu (its HEARTBEAT can come first under load)
             friend.arm()
             friend.pump(0.3)
             assert friend.armed

@@ -7,7 +7,9 @@ COM_OF_LOSS_T → Hold at once, then after COM_FAIL_ACT_T in Hold the COM_OBL_RC
 the mode timeline from the fcu's Zenoh topic fcu/status (one sample per control tick, stamped with vehicle
 time), the last setpoint's arrival from the fcu's log line "offboard signal lost at t=…: last setpoint
 at t=…", cross-checked against the vehicle time the client saw when it sent that setpoint. The plant
-runs as fast as the daemons go (speed_factor 0); vehicle-clock timing does not depend on it.
+runs at twice real time (speed_factor 2); vehicle-clock timing does not depend on it, but the client's stream
+(PX4 style, on its own wall clock) does: as fast as the daemons go, a 0.15 s stall of a starved client on a loaded
+machine was 0.6 s of vehicle time, COM_OF_LOSS_T, and the vehicle left OFFBOARD while it was meant to fly.
 
 And arming is refused with a reason (STATUSTEXT, reassembled from its MAVLink 2 chunks) when the fcu has
 no vehicle state (started without a plant).
@@ -83,7 +85,7 @@ def _first(timeline, pred, after=-1.0):
 
 def test_setpoints_stop_in_offboard_hold_then_land_on_the_vehicle_clock():
     loss_t, act_t = 0.6, 3.0  # non-default COM_OF_LOSS_T and COM_FAIL_ACT_T: the parameters are what counts
-    with Daemons(config=DEFAULT, overrides=["plant.speed_factor=0"]) as d:
+    with Daemons(config=DEFAULT, overrides=["plant.speed_factor=2"]) as d:
         session = open_session(tool_config(d.instance), timeout=20)
         assert session is not None
         try:

@@ -55,6 +55,7 @@ def recording(tmp_path_factory):
             c = OffboardClient(offboard_url(d.instance))
             try:  # armed: the controller's topics are published too
                 c.wait_vehicle(20)
+                c.wait_vehicle_time(0.1)  # the plant feeds the fcu (its HEARTBEAT can come first under load)
                 c.arm()
                 c.wait_vehicle_time(c.vehicle_time_s + 3.0, timeout_s=60)
                 c.pump(0.2)  # the last samples reach the recorder

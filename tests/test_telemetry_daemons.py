@@ -120,6 +120,7 @@ def test_default_config_session_sees_every_key_of_the_real_daemons(mode):
         c = OffboardClient(offboard_url(d.instance))
         try:  # armed, so the controller's topics (reference, errors, control, ...) are published too
             c.wait_vehicle(20)
+            c.wait_vehicle_time(0.1)  # the plant feeds the fcu (its HEARTBEAT can come first under load)
             c.arm()
         finally:
             c.close()
