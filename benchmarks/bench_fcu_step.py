@@ -14,8 +14,12 @@ in five services a 10 ms slot, so the mean and p99 say more than the median), ``
 Zenoh samples, with ``--telemetry``; no subscriber; the encoding runs on the publisher's drain thread, which thread
 CPU time of the loop does not count), ``other`` (the rest of the step: bookkeeping, health monitor, sync release,
 and the wrappers that time the phases); and ``receive`` is the GCS links' servicing (datagrams in, decode,
-handling: one setpoint, its re-plan and its geofence check), per servicing at 50 Hz. The phase wrappers add a few
-µs to the step: compare whole-step figures with runs without ``--phases``.
+handling: one setpoint, its re-plan and its geofence check), per servicing at 50 Hz, split into ``receive_link``
+(GcsPort.receive: the socket and the MAVLink parser), ``receive_decode`` (setpoint_decode.py: PX4's reading of the
+message), ``receive_replan`` (SetpointReference.update/engage: the new reference), ``receive_fence`` (the geofence
+reach check: Commander._fence_reach, the stop of the coasting reference) and ``receive_other`` (the rest: routing,
+the static fence check, the commander's bookkeeping, the wrappers). The phase wrappers add a few µs to the step:
+compare whole-step figures with runs without ``--phases``.
 """
 from __future__ import annotations
 
@@ -94,7 +98,32 @@ def main() -> int:
                 phase_now[name] = phase_now.get(name, 0.0) + cpu() - c0
         setattr(obj, attr, wrapper)
 
+    svc_now: dict[str, float] = {}
+    svc_us: dict[str, list[float]] = {}
+
+    def timed_svc(owner, attr, name):
+        """Wrap owner.attr (a class: every instance, e.g. the copies on_trajectory_setpoint plans on; or a module)
+        so that its CPU time adds to this GCS servicing's part `name`."""
+        f = getattr(owner, attr)
+
+        def wrapper(*a, **kw):
+            c0 = cpu()
+            try:
+                return f(*a, **kw)
+            finally:
+                svc_now[name] = svc_now.get(name, 0.0) + cpu() - c0
+        setattr(owner, attr, wrapper)
+
     if args.phases:
+        from fcu.commander.commander import Commander
+        from fcu.commander.setpoint_reference import SetpointReference
+        from fcu.daemon import receiver as receiver_mod
+        from fcu.daemon.gcs_port import GcsPort
+        timed_svc(GcsPort, "receive", "receive_link")
+        timed_svc(receiver_mod, "decode_setpoint", "receive_decode")
+        timed_svc(SetpointReference, "update", "receive_replan")
+        timed_svc(SetpointReference, "engage", "receive_replan")
+        timed_svc(Commander, "_fence_reach", "receive_fence")
         timed(app.commander, "on_state", "commander_state")
         timed(app.commander, "tick", "commander_tick")
         timed(app.ctrl, "step", "controller")
@@ -123,10 +152,16 @@ def main() -> int:
 
     def service(measure):
         time.sleep(0.0005)  # let the datagrams arrive
+        svc_now.clear()
         c0 = cpu()
         app._service_gcs()
+        c1 = cpu()
         if measure:
-            service_us.append((cpu() - c0) * 1e6)
+            service_us.append((c1 - c0) * 1e6)
+            if args.phases:
+                for name in ("receive_link", "receive_decode", "receive_replan", "receive_fence"):
+                    svc_us.setdefault(name, []).append(svc_now.get(name, 0.0) * 1e6)
+                svc_us.setdefault("receive_other", []).append((c1 - c0 - sum(svc_now.values())) * 1e6)
 
     try:
         setpoint(0.0)
@@ -162,6 +197,9 @@ def main() -> int:
         phases["receive"] = {"median_us": round(statistics.median(service_us), 1),
                              "p99_us": round(p99(service_us), 1), "mean_us": round(statistics.fmean(service_us), 1),
                              "per": "GCS servicing (50 Hz), one setpoint each"}
+        for k, v in svc_us.items():
+            phases[k] = {"median_us": round(statistics.median(v), 1), "p99_us": round(p99(v), 1),
+                         "mean_us": round(statistics.fmean(v), 1)}
         out["phases"] = phases
     print(json.dumps(out))
     return 0
