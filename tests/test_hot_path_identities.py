@@ -103,3 +103,47 @@ def test_derivative_tables_are_those_of_the_plain_loop():
         for _ in range(4):
             want.append([i * want[-1][i] for i in range(1, len(want[-1]))])
         assert [_bits(t) for t in derivative_tables(c)] == [_bits(t) for t in want]
+
+
+def _random_references(rng, n):
+    """Plans, brakes and rests from random states and commands (every level, odd durations), chained."""
+    lim = Limits()
+    brake = BrakeLimits(3.0, 4.0, 3.0, 4.0)
+    ref = BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0)
+    out = []
+    for k in range(n):
+        t = rng.choice((0.02 * k, rng.uniform(-5.0, 50.0)))
+        cmds = [AxisCommand(rng.choice((0, 1, 2)), rng.uniform(-20, 20), rng.uniform(-5, 5), rng.uniform(-3, 3))
+                for _ in range(4)]
+        kind = rng.random()
+        if kind < 0.6:
+            ref = plan(t, ref, cmds, t - rng.choice((0.0, rng.uniform(0.0, 0.5))), lim)
+        elif kind < 0.9:
+            ref = plan_brake(t, ref, lim, brake)
+        else:
+            ref = BlendedReference.rest(t, (rng.uniform(-9, 9), 0.0, -2.0), rng.uniform(-3, 3))
+        out.append(ref)
+    return out
+
+
+def test_unrolled_state_is_the_loop_bit_for_bit():
+    """BlendedReference.state's unrolled evaluation (`_delta5`) gives the general loop's bits (sum() over the
+    powers, Python 3.10/3.11's plain left-to-right float sum) at instants inside, at the edges of and outside the
+    blends, ±0.0, huge and non-finite times included."""
+    rng = random.Random(19)
+    for ref in _random_references(rng, 120):
+        assert ref._fast is not None
+        ends = [ref.t0 + e for e, _, _ in ref._seg_pos + ref._seg_yaw]
+        times = [ref.t0, ref.t0 - 1e-9, -0.0, 0.0, 1e300, -1e300, float("inf"), float("nan"),
+                 *ends, *(e - 1e-12 for e in ends), *(ref.t0 + rng.uniform(-0.5, 6.0) for _ in range(20))]
+        for t in times:
+            twin = BlendedReference(ref.t0, ref.t_anchor, ref.tails, ref._seg_pos, ref._seg_yaw, levels=ref.levels)
+            assert repr(twin._state_unrolled(t)) == repr(twin._state_loop(t)), (t, ref.kind)
+            assert repr(ref.state(t)) == repr(twin._state_loop(t))
+
+
+def test_state_takes_the_loop_for_tables_of_another_shape():
+    short = ([1.0, 2.0], [2.0], [], [], [])  # a table that is not a degree-9 polynomial's
+    ref = BlendedReference(0.0, 0.0, ((0.0, 1.0, 0.5),) * 4, ((1.0, (short, None, None), 0.0),))
+    assert ref._fast is None
+    assert ref.state(0.5)[0] == (0.5 + 0.0625 + (1.0 + 2.0 * 0.5), 1.25 + 2.0, 0.5, 0.0, 0.0)  # tail + δ, δ'

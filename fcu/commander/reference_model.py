@@ -104,6 +104,54 @@ def _add(a, b):
     return [x + y for x, y in zip(a, b)]
 
 
+# The derivative tables of a degree-9 blend: δ, δ', .., δ⁗ have 10, 9, 8, 7, 6 coefficients (derivative_tables).
+_TABLE_LENGTHS = (10, 9, 8, 7, 6)
+
+
+def _unrolled_row(tabs):
+    """The 40 coefficients of one axis's derivative tables in one flat tuple for `_delta5`, the first of each
+    table as 0 + c·1.0, the value sum() starts from, so `_delta5` adds in sum's order bit for bit.
+    None when the tables are not those of a degree-9 polynomial (`state` then takes the general loop)."""
+    if tuple(len(tab) for tab in tabs) != _TABLE_LENGTHS:
+        return None
+    row = []
+    for tab in tabs:
+        row.append(0 + tab[0] * 1.0)
+        row.extend(tab[1:])
+    return tuple(row)
+
+
+def _delta5(row, p1, p2, p3, p4, p5, p6, p7, p8, p9):
+    """δ and its first four derivatives of one axis at blend time u from the powers p_k = u^k of `_powers`: the
+    sums Σ_k tab[k] p_k of `BlendedReference._state_loop` unrolled, added left to right as its sum() does (the
+    Python 3.10/3.11 sum of floats: plain additions in order; tests/test_hot_path_identities.py checks it)."""
+    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, b0, b1, b2, b3, b4, b5, b6, b7, b8, c0, c1, c2, c3, c4, c5, c6, c7,
+     d0, d1, d2, d3, d4, d5, d6, e0, e1, e2, e3, e4, e5) = row
+    return (a0 + a1 * p1 + a2 * p2 + a3 * p3 + a4 * p4 + a5 * p5 + a6 * p6 + a7 * p7 + a8 * p8 + a9 * p9,
+            b0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4 + b5 * p5 + b6 * p6 + b7 * p7 + b8 * p8,
+            c0 + c1 * p1 + c2 * p2 + c3 * p3 + c4 * p4 + c5 * p5 + c6 * p6 + c7 * p7,
+            d0 + d1 * p1 + d2 * p2 + d3 * p3 + d4 * p4 + d5 * p5 + d6 * p6,
+            e0 + e1 * p1 + e2 * p2 + e3 * p3 + e4 * p4 + e5 * p5)
+
+
+def _unrolled_segments(segs):
+    """`_segments`' output ((s_end, tables per axis, origin), ...) with each axis's tables as a `_delta5` row;
+    None if any table is not shaped as a degree-9 polynomial's."""
+    out = []
+    for end, tables, origin in segs:
+        rows = []
+        for tabs in tables:
+            if tabs is None:
+                rows.append(None)
+                continue
+            row = _unrolled_row(tabs)
+            if row is None:
+                return None
+            rows.append(row)
+        out.append((end, tuple(rows), origin))
+    return tuple(out)
+
+
 def _segments(piece_coeffs):
     """Piecewise derivative tables for a group from [(T, [coefficients per axis or None])].
 
@@ -133,7 +181,7 @@ class BlendedReference:
     """
 
     __slots__ = ("t0", "t_end_pos", "t_end_yaw", "t_anchor", "tails", "levels", "_seg_pos", "_seg_yaw", "kind",
-                 "target", "target_yaw", "_rest_sample", "_last_sample", "_last_state")
+                 "target", "target_yaw", "_rest_sample", "_last_sample", "_last_state", "_tails_h", "_fast")
 
     def __init__(self, t0, t_anchor, tails, seg_pos=(), seg_yaw=(), kind="plan", target=None, target_yaw=None,
                  levels=(POSITION,) * 4):
@@ -161,6 +209,11 @@ class BlendedReference:
         # (t, sample(t)), (t, state(t)): the tick, the fence check and the next setpoint's re-plan (which starts from
         # the state at the vehicle time the tick flew) use the same instant
         self._last_sample = self._last_state = (None, None)
+        # once per re-plan, not per sample (issue 14): the tails as (p, v, ½a, a) (½a is what `state` multiplies
+        # first), the segments' tables flattened for `_delta5` (None: a table of another shape, the general loop)
+        self._tails_h = tuple((p, v, 0.5 * a, a) for p, v, a in tl)
+        fast_pos, fast_yaw = _unrolled_segments(seg_pos), _unrolled_segments(seg_yaw)
+        self._fast = (fast_pos, fast_yaw) if fast_pos is not None and fast_yaw is not None else None
 
     @classmethod
     def rest(cls, t, position, yaw, kind="rest"):
@@ -184,6 +237,50 @@ class BlendedReference:
         last_t, last = self._last_state
         if t == last_t and t != 0.0:  # memo as in `sample`
             return last
+        if self._fast is None:
+            return self._state_loop(t)
+        out = self._state_unrolled(t)
+        self._last_state = (t, out)
+        return out
+
+    def _state_unrolled(self, t) -> tuple:
+        """`_state_loop` with its loops over coefficients unrolled (`_delta5`): the same operations in the same
+        order, so the same bits (tests/test_hot_path_identities.py), several times cheaper (issue 14)."""
+        tau = t - self.t_anchor
+        (px, vx, hx, ax), (py, vy, hy, ay), (pz, vz, hz, az), (pw, vw, hw, aw) = self._tails_h
+        x = [px + vx * tau + hx * tau * tau, vx + ax * tau, ax, 0.0, 0.0]
+        y = [py + vy * tau + hy * tau * tau, vy + ay * tau, ay, 0.0, 0.0]
+        z = [pz + vz * tau + hz * tau * tau, vz + az * tau, az, 0.0, 0.0]
+        w = [pw + vw * tau + hw * tau * tau, vw + aw * tau, aw, 0.0, 0.0]
+        s = t - self.t0
+        fast_pos, fast_yaw = self._fast
+        for segs, axes in ((fast_pos, (x, y, z)), (fast_yaw, (w,))):
+            for end, rows, origin in segs:
+                if s < end:
+                    u = s - origin
+                    p1 = 1.0 * u  # `_powers`: 1.0 * u, (1.0 * u) * u, ...
+                    p2 = p1 * u
+                    p3 = p2 * u
+                    p4 = p3 * u
+                    p5 = p4 * u
+                    p6 = p5 * u
+                    p7 = p6 * u
+                    p8 = p7 * u
+                    p9 = p8 * u
+                    for d, row in zip(axes, rows):
+                        if row is not None:
+                            d0, d1, d2, d3, d4 = _delta5(row, p1, p2, p3, p4, p5, p6, p7, p8, p9)
+                            d[0] += d0
+                            d[1] += d1
+                            d[2] += d2
+                            d[3] += d3
+                            d[4] += d4
+                    break
+        return tuple(x), tuple(y), tuple(z), tuple(w)
+
+    def _state_loop(self, t) -> tuple:
+        """`state` as first written: the general loop over tables of any length (those not shaped as a degree-9
+        polynomial's take it)."""
         tau = t - self.t_anchor
         out = [[p + v * tau + 0.5 * a * tau * tau, v + a * tau, a, 0.0, 0.0] for p, v, a in self.tails]
         s = t - self.t0
