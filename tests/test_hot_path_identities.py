@@ -147,3 +147,56 @@ def test_state_takes_the_loop_for_tables_of_another_shape():
     ref = BlendedReference(0.0, 0.0, ((0.0, 1.0, 0.5),) * 4, ((1.0, (short, None, None), 0.0),))
     assert ref._fast is None
     assert ref.state(0.5)[0] == (0.5 + 0.0625 + (1.0 + 2.0 * 0.5), 1.25 + 2.0, 0.5, 0.0, 0.0)  # tail + δ, δ'
+
+
+def _on_state_as_before(x, v, q, Omega):
+    """Commander.on_state's check and conversion as first written: → (accepted, x, v, q) or (False,)."""
+    import math
+
+    def finite_seq(values, n):
+        try:
+            return len(values) == n and all(math.isfinite(float(c)) for c in values)
+        except (TypeError, ValueError):
+            return False
+    if not (finite_seq(x, 3) and finite_seq(v, 3) and finite_seq(q, 4) and finite_seq(Omega, 3)):
+        return (False,)
+    n = math.sqrt(sum(float(c) * float(c) for c in q))
+    if not 0.5 < n < 1.5:
+        return (False,)
+    return True, tuple(float(c) for c in x), tuple(float(c) for c in v), tuple(float(c) / n for c in q)
+
+
+def test_on_state_checks_and_converts_as_before():
+    import numpy as np
+
+    from fcu.commander import Commander, build_param_store
+    from geoadapt.config import default_config
+    rng = random.Random(20)
+    params = build_param_store(default_config(), sysid=1)
+
+    def entry():
+        return rng.choice((rng.uniform(-5, 5), -0.0, 0.0, 3, True, "1.5", "x", None, float("nan"), float("inf"),
+                           np.float32(0.25), 1e308 * 10, b"2"))
+
+    def seq(n):
+        r = rng.random()
+        if r < 0.6:
+            return tuple(rng.uniform(-1, 1) for _ in range(n))
+        if r < 0.7:
+            return [entry() for _ in range(n)]
+        if r < 0.8:
+            return np.array([rng.uniform(-1, 1) for _ in range(n)])
+        if r < 0.9:
+            return tuple(rng.uniform(-1, 1) for _ in range(rng.choice((n - 1, n + 1))))
+        return rng.choice((None, 1.0, "abc", iter([1.0] * n)))
+    for _ in range(4000):
+        x, v, Omega = seq(3), seq(3), seq(3)
+        q = seq(4) if rng.random() < 0.7 else tuple(c * rng.choice((0.4, 1.0, 1.6)) for c in (0.5, 0.5, 0.5, 0.5))
+        want = _on_state_as_before(x, v, q, Omega)
+        cmd = Commander(params)
+        got = cmd.on_state(0.0, x, v, q, Omega)
+        assert got == want[0]
+        if got:
+            assert (_bits(cmd._x), _bits(cmd._v), _bits(cmd._q)) == tuple(_bits(c) for c in want[1:])
+        else:
+            assert cmd._x is None

@@ -143,11 +143,23 @@ class TickOutput(NamedTuple):
     attitude: object = None  # fcu.core.attitude_control.AttitudeTarget: fly Lee's attitude mode (attitude_offboard.py)
 
 
-def _finite_seq(values, n) -> bool:
+def _finite_floats(values, n):
+    """`values` as a tuple of n floats if it has n entries and every one reads as a finite number, else None: the
+    check `len(values) == n and all(isfinite(float(c)) for c in values)` (TypeError / ValueError: None) and the
+    float() conversion `on_state` does after it, in one pass (issue 14; tests/test_hot_path_identities.py)."""
+    isfinite = math.isfinite
     try:
-        return len(values) == n and all(math.isfinite(float(c)) for c in values)
+        if len(values) != n:
+            return None
+        out = []
+        for c in values:
+            f = float(c)
+            if not isfinite(f):
+                return None
+            out.append(f)
     except (TypeError, ValueError):
-        return False
+        return None
+    return tuple(out)
 
 
 class Commander:
@@ -279,14 +291,22 @@ class Commander:
     def on_state(self, now, x, v, q, Omega) -> bool:
         """Vehicle state at vehicle time `now`: x, v NED (m, m/s), q w-x-y-z body FRD → NED, Ω body FRD
         (rad/s). A non-finite or malformed state is refused (returns False) and changes nothing."""
-        if not (_finite_seq(x, 3) and _finite_seq(v, 3) and _finite_seq(q, 4) and _finite_seq(Omega, 3)):
+        x = _finite_floats(x, 3)
+        if x is None:
             return False
-        n = math.sqrt(sum(float(c) * float(c) for c in q))
+        v = _finite_floats(v, 3)
+        if v is None:
+            return False
+        q = _finite_floats(q, 4)
+        if q is None or _finite_floats(Omega, 3) is None:
+            return False
+        q0, q1, q2, q3 = q
+        n = math.sqrt(sum((q0 * q0, q1 * q1, q2 * q2, q3 * q3)))
         if not 0.5 < n < 1.5:
             return False
-        q = tuple(float(c) / n for c in q)
-        self._x = tuple(float(c) for c in x)
-        self._v = tuple(float(c) for c in v)
+        q = (q0 / n, q1 / n, q2 / n, q3 / n)
+        self._x = x
+        self._v = v
         self._q = q
         self._R = quat_to_R(q)
         self._yaw = yaw_from_R(self._R)
