@@ -200,3 +200,27 @@ def test_on_state_checks_and_converts_as_before():
             assert (_bits(cmd._x), _bits(cmd._v), _bits(cmd._q)) == tuple(_bits(c) for c in want[1:])
         else:
             assert cmd._x is None
+
+
+def test_root_closed_form_is_the_loop_bit_for_bit():
+    """braking._root_closed_form (invariants hoisted, no key function) against the loop it replaces, on the brackets
+    solve_axis gives it and on breakpoints, zeros of either sign and ties."""
+    from fcu.commander import braking as b
+    rng = random.Random(21)
+    checked = 0
+    for _ in range(20000):
+        jerk = rng.choice((4.0, 1.0, 40.0, rng.uniform(0.05, 100.0)))
+        rj = b.RAMP_MIN_S * jerk
+        a_neg, a_pos = rng.choice(((3.0, 3.0), (4.0, 3.0), (rng.uniform(0.01, 10), rng.uniform(0.01, 10))))
+        a0 = rng.choice((0.0, -0.0, rj, -rj, 2 * rj, rng.uniform(-12, 12), rng.uniform(-1e-9, 1e-9)))
+        v0 = rng.choice((0.0, -0.0, rng.uniform(-15, 15), rng.uniform(-1e-6, 1e-6)))
+        lo, hi = -a_neg, a_pos
+        fast, loop = b._root_closed_form(v0, a0, lo, hi, jerk), b._root_closed_form_loop(v0, a0, lo, hi, jerk)
+        assert (fast is None) == (loop is None)
+        if fast is not None:
+            assert _bits((fast,)) == _bits((loop,)), (v0, a0, lo, hi, jerk)
+            checked += 1
+        p0 = rng.uniform(-20, 20)
+        assert _bits((b.stop_position(p0, v0, a0, a_neg, a_pos, jerk),)) == _bits(
+            (b.axis_phases(p0, v0, a0, a_neg, a_pos, jerk)[1],))
+    assert checked > 5000

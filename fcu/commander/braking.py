@@ -111,6 +111,59 @@ def _root_bisect(v0, a0, lo, hi, jerk) -> float:
 
 
 def _root_closed_form(v0, a0, lo, hi, jerk):
+    """`_root_closed_form_loop` with its loop's invariants hoisted and no generator or key function: the same
+    operations in the same order (tests/test_hot_path_identities.py), about twice as cheap (issue 14)."""
+    R = RAMP_MIN_S
+    rj = R * jerk
+    pts = {lo, hi}  # the same insertion order as the loop's set display (which of 0.0 / -0.0 stays)
+    for b in (a0 - rj, a0, a0 + rj, -rj, 0.0, rj):
+        if lo < b < hi:
+            pts.add(b)
+    cuts = sorted(pts)
+    half_R = 0.5 * R
+    c0_min = v0 + half_R * a0  # the a0 ramp at its minimum length
+    x0 = cuts[0]
+    for x1 in cuts[1:]:
+        m = 0.5 * (x0 + x1)  # which branch each ramp time takes on this piece
+        d = m - a0
+        if abs(d) / jerk >= R:
+            if d > 0.0:
+                c0 = v0 - 0.5 * a0 * a0 / jerk
+                c2 = 0.0 + 0.5 / jerk
+            else:
+                c0 = v0 - -0.5 * a0 * a0 / jerk
+                c2 = 0.0 + -0.5 / jerk
+            c1 = 0.0
+        else:
+            c0 = c0_min
+            c1 = 0.0 + half_R
+            c2 = 0.0
+        if abs(m) / jerk >= R:
+            c2 += (0.5 if m > 0.0 else -0.5) / jerk
+        else:
+            c1 += half_R
+        f0 = c0 + (c1 + c2 * x0) * x0
+        f1 = c0 + (c1 + c2 * x1) * x1
+        if not (f0 <= 0.0 < f1):
+            x0 = x1
+            continue
+        if c2 == 0.0:
+            r = -c0 / c1
+        else:  # the root in [x0, x1] of c2 a² + c1 a + c0 (numerically stable form)
+            disc = math.sqrt(max(c1 * c1 - 4.0 * c2 * c0, 0.0))
+            q = -0.5 * (c1 + math.copysign(disc, c1))
+            r = q / c2
+            if q != 0.0:  # min(candidates, key=distance to [x0, x1]): the first of the nearest
+                r2 = c0 / q
+                k1 = 0.0 if x0 <= r <= x1 else min(abs(r - x0), abs(r - x1))
+                k2 = 0.0 if x0 <= r2 <= x1 else min(abs(r2 - x0), abs(r2 - x1))
+                if k2 < k1:
+                    r = r2
+        return min(max(r, x0), x1)
+    return None
+
+
+def _root_closed_form_loop(v0, a0, lo, hi, jerk):
     """The root of `_v_gain` in (lo, hi) in closed form, or None if it lies at a jump of `_v_gain`.
 
     Between the breakpoints a0 ± R·J, a0, ±R·J, 0 (R = RAMP_MIN_S) each ramp time is either R or |·|/J, so the
@@ -172,6 +225,21 @@ def _end_of(ph: Phase) -> tuple:
     v = ph.v + ph.a_from * T + 0.5 * da * T
     p = ph.p + ph.v * T + 0.5 * ph.a_from * T * T + da * T * T * (0.5 - 0.5 + 1.0 / 7.0)
     return p, v
+
+
+def stop_position(p0, v0, a0, a_neg, a_pos, jerk) -> float:
+    """`axis_phases(...)[1]` without building the phases: the same end-of-phase arithmetic (`_end_of`), for
+    `stopping_point` (the geofence predicts a stop at every setpoint and every FENCE_CHECK_S; issue 14)."""
+    if abs(v0) < _EPS and abs(a0) < _EPS:
+        return p0
+    a1, T1, T2, T3 = solve_axis(v0, a0, a_neg, a_pos, jerk)
+    p, v = p0, v0
+    for T, a_from, a_to in ((T1, a0, a1), (T2, a1, a1), (T3, a1, 0.0)):
+        if T > 0.0:
+            da = a_to - a_from
+            p, v = (p + v * T + 0.5 * a_from * T * T + da * T * T * (0.5 - 0.5 + 1.0 / 7.0),
+                    v + a_from * T + 0.5 * da * T)
+    return p
 
 
 def axis_phases(p0, v0, a0, a_neg, a_pos, jerk) -> tuple:
@@ -236,7 +304,7 @@ def stopping_point(state, brake: BrakeLimits, t_corr: float = 0.5, axis_limits=N
         p0 = ax[0] - (c[0] if c else 0.0)
         v0 = ax[1] - (c[1] if c else 0.0)
         lims = axis_limits[i] if axis_limits is not None else _axis_params(i, brake, shares)
-        out.append(axis_phases(p0, v0, ax[2], *lims)[1])
+        out.append(stop_position(p0, v0, ax[2], *lims))
     return tuple(out)
 
 
