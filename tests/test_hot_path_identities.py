@@ -224,3 +224,24 @@ def test_root_closed_form_is_the_loop_bit_for_bit():
         assert _bits((b.stop_position(p0, v0, a0, a_neg, a_pos, jerk),)) == _bits(
             (b.axis_phases(p0, v0, a0, a_neg, a_pos, jerk)[1],))
     assert checked > 5000
+
+
+def test_offboard_limits_and_the_stream_state_copy_are_the_library_ones():
+    import copy
+    import math
+
+    from fcu.commander.setpoint import TrajectorySetpoint
+    from fcu.commander.setpoint_reference import MC_YAWRATE_MAX, SetpointReference, offboard_limits
+    rng = random.Random(23)
+    for _ in range(2000):
+        lim = Limits(*(rng.choice((rng.uniform(0, 10), 0.0, -0.0, math.nan, math.inf, 1e38)) for _ in range(9)))
+        want = lim._replace(yaw_rate=max(lim.yaw_rate, MC_YAWRATE_MAX), yaw_acc=math.inf)
+        got = offboard_limits(lim)
+        assert type(got) is Limits and _bits(got) == _bits(want)
+    spref = SetpointReference(7.0, 1.5)
+    sp = TrajectorySetpoint((1.0, 2.0, math.nan), (0.0,) * 3, (math.nan,) * 3, 0.0, math.nan)
+    spref.update(0.0, BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0), sp, Limits())
+    twin, lib = spref.copy(), copy.copy(spref)
+    assert type(twin) is SetpointReference and twin is not spref and vars(twin) == vars(lib)
+    twin.update(0.1, BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0), sp._replace(yaw=1.0), Limits())
+    assert vars(spref) == vars(lib)  # planning on the copy leaves the original as it was

@@ -88,7 +88,6 @@ HealthAndArmingChecks/checks/offboardCheck.cpp; https://docs.px4.io/main/en/flig
 """
 from __future__ import annotations
 
-import copy
 import math
 from typing import NamedTuple
 
@@ -413,7 +412,7 @@ class Commander:
         if why is None and fly:
             spref = self._spref
             if fence.enabled:  # plan on a copy: a refused setpoint must leave the stream state untouched
-                spref = copy.copy(spref)
+                spref = spref.copy()
             spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE")
             if self.attitude_offboard.active:  # from attitude flight: start from the vehicle (attitude_offboard.py)
                 ref = spref.engage(now, self._ref, sp, now, self._limits())

@@ -25,15 +25,15 @@ class TrajectorySetpoint(NamedTuple):
 
     @property
     def has_position(self) -> bool:
-        return any(math.isfinite(c) for c in self.position)
+        return any(map(math.isfinite, self.position))
 
     @property
     def has_velocity(self) -> bool:
-        return any(math.isfinite(c) for c in self.velocity)
+        return any(map(math.isfinite, self.velocity))
 
     @property
     def has_acceleration(self) -> bool:
-        return any(math.isfinite(c) for c in self.acceleration)
+        return any(map(math.isfinite, self.acceleration))
 
     def same_as(self, other) -> bool:
         """Equality with NaN == NaN (a resend of the same setpoint)."""

@@ -89,7 +89,8 @@ def axis_commands(sp: TrajectorySetpoint, vel_override=None, yaw_rate_override=N
 def offboard_limits(limits: Limits) -> Limits:
     """The limits a streamed setpoint is blended under: the heading as PX4 flies an OFFBOARD yaw (module
     docstring), the position axes unchanged."""
-    return limits._replace(yaw_rate=max(limits.yaw_rate, MC_YAWRATE_MAX), yaw_acc=math.inf)
+    v_xy, v_up, v_down, a_xy, a_up, a_down, yaw_rate, _, t_min = limits  # _replace's values, without its cost
+    return Limits(v_xy, v_up, v_down, a_xy, a_up, a_down, max(yaw_rate, MC_YAWRATE_MAX), math.inf, t_min)
 
 
 def _position_only(sp: TrajectorySetpoint) -> bool:
@@ -110,6 +111,13 @@ class SetpointReference:
         self.stream_yaw_rate = float(stream_yaw_rate)
         self._last = None  # (setpoint, arrival time) of the setpoint being flown
         self._prev_pos_only = None  # (arrival time, setpoint) of the previous position-only setpoint
+
+    def copy(self) -> "SetpointReference":
+        """A shallow copy (what copy.copy makes: a new instance with the same attributes), ~10x cheaper: the
+        commander plans every setpoint on one, so that a refused setpoint leaves the stream state untouched."""
+        twin = type(self).__new__(type(self))
+        twin.__dict__.update(self.__dict__)
+        return twin
 
     def engage(self, now, current, sp: TrajectorySetpoint, t_arrival, limits: Limits) -> BlendedReference:
         self._last = None

@@ -32,6 +32,7 @@ R is the 3×3 rotation body FRD → world NED as row tuples.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -75,6 +76,9 @@ MAX_YAW = 1e4  # rad (any heading, but not a float-precision wreck)
 MAX_YAW_RATE = 1e3  # rad/s
 
 
+_VALUE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
+
+
 def _field(msg, name, default=0):
     if isinstance(msg, dict):
         return msg.get(name, default)
@@ -94,13 +98,12 @@ def decode_position_target_local_ned(msg, current_yaw: float | None = None, curr
     MAV_FRAME_BODY_NED (yaw defaults to the yaw of R when only R is given; with neither, a BODY_NED
     message using velocity/acceleration is rejected).
     """
-    if not target_ok(int(_field(msg, "target_system")), int(_field(msg, "target_component")), sysid, compid):
+    get = msg.get if isinstance(msg, dict) else partial(getattr, msg)  # `_field`, resolved once per message
+    if not target_ok(int(get("target_system", 0)), int(get("target_component", 0)), sysid, compid):
         return SetpointDecode(False, ignored=True)
-    mask = int(_field(msg, "type_mask"))
-    frame = int(_field(msg, "coordinate_frame"))
-    vals = [float(_field(msg, n, NAN)) for n in ("x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw",
-                                                  "yaw_rate")]
-    x, y, z, vx, vy, vz, ax, ay, az, yaw, yaw_rate = vals
+    mask = int(get("type_mask", 0))
+    frame = int(get("coordinate_frame", 0))
+    x, y, z, vx, vy, vz, ax, ay, az, yaw, yaw_rate = [float(get(n, NAN)) for n in _VALUE_FIELDS]
     if frame == FRAME_LOCAL_NED:
         pos = (NAN if mask & X_IGNORE else x, NAN if mask & Y_IGNORE else y, NAN if mask & Z_IGNORE else z)
         vel = (NAN if mask & VX_IGNORE else vx, NAN if mask & VY_IGNORE else vy, NAN if mask & VZ_IGNORE else vz)
@@ -130,16 +133,24 @@ def decode_position_target_local_ned(msg, current_yaw: float | None = None, curr
     yaw_sp = NAN if mask & YAW_IGNORE else yaw
     yaw_rate_sp = NAN if mask & YAW_RATE_IGNORE else yaw_rate
     sp = TrajectorySetpoint(pos, vel, acc, yaw_sp, yaw_rate_sp)
-    if sp.has_acceleration and mask & FORCE_SET:
+    # The checks below are TrajectorySetpoint.has_* and any() over the fields, written out (issue 14): the same
+    # outcome, in the same order of precedence (tests/test_setpoint_decode_*.py).
+    isfinite, isinf = math.isfinite, math.isinf
+    has_acc = isfinite(acc[0]) or isfinite(acc[1]) or isfinite(acc[2])
+    if has_acc and mask & FORCE_SET:
         return SetpointDecode(False, reason=MSG_FORCE)
-    if not (sp.has_position or sp.has_velocity or sp.has_acceleration):
+    if not (has_acc or isfinite(pos[0]) or isfinite(pos[1]) or isfinite(pos[2]) or isfinite(vel[0])
+            or isfinite(vel[1]) or isfinite(vel[2])):
         return SetpointDecode(False, reason=MSG_INVALID)
-    if any(math.isinf(v) for v in pos + vel + acc + (yaw_sp, yaw_rate_sp)):
-        return SetpointDecode(False, reason=MSG_NONFINITE)
-    for values, bound in ((pos, MAX_POSITION), (vel, MAX_VELOCITY), (acc, MAX_ACCELERATION), ((yaw_sp,), MAX_YAW),
-                          ((yaw_rate_sp,), MAX_YAW_RATE)):
-        if any(abs(v) > bound for v in values):  # NaN compares False: unused entries pass
-            return SetpointDecode(False, reason=MSG_RANGE)
+    for v in (*pos, *vel, *acc, yaw_sp, yaw_rate_sp):
+        if isinf(v):
+            return SetpointDecode(False, reason=MSG_NONFINITE)
+    for values, bound in ((pos, MAX_POSITION), (vel, MAX_VELOCITY), (acc, MAX_ACCELERATION)):
+        for v in values:
+            if abs(v) > bound:  # NaN compares False: unused entries pass
+                return SetpointDecode(False, reason=MSG_RANGE)
+    if abs(yaw_sp) > MAX_YAW or abs(yaw_rate_sp) > MAX_YAW_RATE:
+        return SetpointDecode(False, reason=MSG_RANGE)
     return SetpointDecode(True, sp)
 
 
