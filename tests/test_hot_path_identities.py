@@ -21,7 +21,7 @@ def test_first_n_blend_coefficients_are_those_of_the_whole_blend():
         T = rng.choice((0.5, 1e-3, 1e3, rng.uniform(1e-3, 60.0)))
         d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
         full = blend_coefficients(L, d, T)
-        for n in (0, 1, 2, 5, 10):
+        for n in (0, 1, 2, 5, 9, 10):
             assert _bits(blend_coefficients(L, d, T, n)) == _bits(full[:n])
         start5 = tuple(rng.uniform(-5, 5) for _ in range(5))
         c2, c = correction(start5, T, 2), correction(start5, T)
@@ -84,6 +84,21 @@ def _blend_coefficients_loop(L, d, T):
     return out
 
 
+def _blend_coefficients_first_n(L, d, T, n):
+    """blend_coefficients(..., n) before its terms were cut at n once (at import): the test of i in the loop."""
+    from fcu.commander.polynomials import _NONZERO, N_DERIV
+    out = [0.0] * n
+    for k in range(L, N_DERIV):
+        dk = d[k]
+        if dk == 0.0:
+            continue
+        for i, Bi, e in _NONZERO[(L, k)]:
+            if i >= n:
+                break
+            out[i] += Bi * dk * T ** e
+    return out
+
+
 def test_blend_coefficients_are_those_of_the_plain_loop():
     rng = random.Random(17)
     for _ in range(3000):
@@ -91,6 +106,8 @@ def test_blend_coefficients_are_those_of_the_plain_loop():
         T = rng.choice((0.5, 1e-3, 1e3, 1e-30, rng.uniform(1e-3, 60.0)))
         d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
         assert _bits(blend_coefficients(L, d, T)) == _bits(_blend_coefficients_loop(L, d, T))
+        for n in (-3, 0, 1, 2, 3, 7, 10, 11, 40):
+            assert _bits(blend_coefficients(L, d, T, n)) == _bits(_blend_coefficients_first_n(L, d, T, n))
 
 
 def test_derivative_tables_are_those_of_the_plain_loop():
@@ -245,3 +262,26 @@ def test_offboard_limits_and_the_stream_state_copy_are_the_library_ones():
     assert type(twin) is SetpointReference and twin is not spref and vars(twin) == vars(lib)
     twin.update(0.1, BlendedReference.rest(0.0, (0.0, 0.0, -1.0), 0.0), sp._replace(yaw=1.0), Limits())
     assert vars(spref) == vars(lib)  # planning on the copy leaves the original as it was
+
+
+def test_bound_is_the_loop_over_its_keys():
+    from fcu.commander import reference_model as rm
+    from fcu.commander.polynomials import MAX_D1, MAX_D2, N_DERIV
+
+    def bound_as_before(level, d, T):
+        bv = ba = 0.0
+        if T <= 0.0:
+            return bv, ba
+        for k in range(level, N_DERIV):
+            dk = d[k]
+            if dk:
+                m = abs(dk)
+                bv += m * T ** (k - 1) * MAX_D1[(level, k)]
+                ba += m * T ** (k - 2) * MAX_D2[(level, k)]
+        return bv, ba
+    rng = random.Random(24)
+    for _ in range(5000):
+        L = rng.choice((0, 1, 2))
+        T = rng.choice((0.5, 0.0, -1.0, 1e-3, 1e3, rng.uniform(1e-3, 60.0)))
+        d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
+        assert _bits(rm._bound(L, d, T)) == _bits(bound_as_before(L, d, T))

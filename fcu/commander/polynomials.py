@@ -94,6 +94,10 @@ _BASIS = {(L, k): [float(x) for x in _basis_exact(L, k)] for L in LEVELS for k i
 # (i, B_i, k - i) for the nonzero coefficients of each basis polynomial, i ascending (blend_coefficients' hot loop)
 _NONZERO = {(L, k): tuple((i, Bi, k - i) for i, Bi in enumerate(c) if Bi != 0.0) for (L, k), c in _BASIS.items()}
 
+# ... and those with i < n, for each n (blend_coefficients' `n`: the loop needs no test of i then)
+_NONZERO_UP_TO = {n: {key: tuple(t for t in terms if t[0] < n) for key, terms in _NONZERO.items()}
+                  for n in range(DEGREE + 2)}
+
 # Sup norms of B' and B'' on [0, 1] (grid maxima, inflated by 1 % to stay conservative), used for
 # cheap sufficient checks of speed and acceleration limits without sampling a plan.
 MAX_D1 = {key: 1.01 * _max_abs(_deriv(c)) for key, c in _BASIS.items()}
@@ -116,14 +120,13 @@ def blend_coefficients(L: int, d: tuple, T: float, n: int = DEGREE + 1) -> list:
     coefficients (the same values: each is summed over k in the same order), e.g. δ(0), δ'(0) for a stop.
     """
     out = [0.0] * n
+    terms = _NONZERO_UP_TO[max(0, min(n, DEGREE + 1))]
     for k in range(L, N_DERIV):
         dk = d[k]
         if dk == 0.0:
             continue
-        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i), over the nonzero B_i
-        for i, Bi, e in _NONZERO[(L, k)]:
-            if i >= n:
-                break
+        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i), over the nonzero B_i with i < n
+        for i, Bi, e in terms[(L, k)]:
             out[i] += Bi * dk * T ** e
     return out
 

@@ -112,13 +112,13 @@ def _unrolled_row(tabs):
     """The 40 coefficients of one axis's derivative tables in one flat tuple for `_delta5`, the first of each
     table as 0 + c·1.0, the value sum() starts from, so `_delta5` adds in sum's order bit for bit.
     None when the tables are not those of a degree-9 polynomial (`state` then takes the general loop)."""
-    if tuple(len(tab) for tab in tabs) != _TABLE_LENGTHS:
+    if len(tabs) != 5:
         return None
-    row = []
-    for tab in tabs:
-        row.append(0 + tab[0] * 1.0)
-        row.extend(tab[1:])
-    return tuple(row)
+    t0, t1, t2, t3, t4 = tabs
+    if (len(t0), len(t1), len(t2), len(t3), len(t4)) != _TABLE_LENGTHS:
+        return None
+    return (0 + t0[0] * 1.0, *t0[1:], 0 + t1[0] * 1.0, *t1[1:], 0 + t2[0] * 1.0, *t2[1:], 0 + t3[0] * 1.0, *t3[1:],
+            0 + t4[0] * 1.0, *t4[1:])
 
 
 def _delta5(row, p1, p2, p3, p4, p5, p6, p7, p8, p9):
@@ -371,13 +371,17 @@ def _bound(level, d, T):
     bv = ba = 0.0
     if T <= 0.0:
         return bv, ba
-    for k in range(level, N_DERIV):
+    for k, max_d1, max_d2 in _MAX_D12[level]:
         dk = d[k]
         if dk:
             m = abs(dk)
-            bv += m * T ** (k - 1) * MAX_D1[(level, k)]
-            ba += m * T ** (k - 2) * MAX_D2[(level, k)]
+            bv += m * T ** (k - 1) * max_d1
+            ba += m * T ** (k - 2) * max_d2
     return bv, ba
+
+
+# (k, MAX_D1[(L, k)], MAX_D2[(L, k)]) for k = L..4, per level L: `_bound`'s loop without building its keys
+_MAX_D12 = {L: tuple((k, MAX_D1[(L, k)], MAX_D2[(L, k)]) for k in range(L, N_DERIV)) for L in (0, 1, 2)}
 
 
 def _piece_coeffs(pieces_per_axis):
