@@ -285,3 +285,34 @@ def test_bound_is_the_loop_over_its_keys():
         T = rng.choice((0.5, 0.0, -1.0, 1e-3, 1e3, rng.uniform(1e-3, 60.0)))
         d = tuple(rng.choice((0.0, -0.0, rng.uniform(-10, 10) * 10.0 ** rng.randint(-9, 3))) for _ in range(5))
         assert _bits(rm._bound(L, d, T)) == _bits(bound_as_before(L, d, T))
+
+
+def test_parameter_derived_limits_follow_every_store():
+    """Commander._limits / _brake_limits are kept between parameter stores (ParamStore.generation): after any store
+    (PARAM_SET or set_value, the same value, -0.0 for 0.0, another table) they are what the parameters give now."""
+    from fcu.commander import Commander, build_param_store
+    from fcu.commander.commander import BLEND_T_MIN
+    from fcu.commander.braking import BrakeLimits as BL
+    from geoadapt.config import default_config
+    import math
+
+    def fresh(cmd, takeoff=False):
+        P = cmd.params.get
+        v_up = min(P("MPC_Z_V_AUTO_UP"), P("MPC_TKO_SPEED")) if takeoff else P("MPC_Z_V_AUTO_UP")
+        return (Limits(P("MPC_XY_CRUISE"), v_up, P("MPC_Z_V_AUTO_DN"), P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"),
+                       P("MPC_ACC_DOWN_MAX"), math.radians(P("MPC_YAWRAUTO_MAX")),
+                       math.radians(P("MPC_YAWRAUTO_ACC")), BLEND_T_MIN),
+                BL(P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"), P("MPC_ACC_DOWN_MAX"), P("MPC_JERK_AUTO")))
+    rng = random.Random(25)
+    cmd = Commander(build_param_store(default_config(), sysid=1))
+    names = ("MPC_XY_CRUISE", "MPC_Z_V_AUTO_UP", "MPC_TKO_SPEED", "MPC_ACC_HOR", "MPC_JERK_AUTO", "MPC_YAWRAUTO_MAX",
+             "MPC_ACC_DOWN_MAX", "COM_OF_LOSS_T")
+    for i in range(300):
+        if rng.random() < 0.5:
+            name = rng.choice(names)
+            cmd.params.set_value(name, rng.choice((cmd.params.get(name), rng.uniform(0.5, 9.0), 1.0)))
+        if i == 150:
+            cmd.params = build_param_store(default_config(), sysid=1)  # another table, its generation 0 again
+        takeoff = rng.random() < 0.3
+        lim, brake = fresh(cmd, takeoff)
+        assert _bits(cmd._limits(takeoff)) == _bits(lim) and _bits(cmd._brake_limits()) == _bits(brake)

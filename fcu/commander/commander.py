@@ -174,6 +174,7 @@ class Commander:
         self.origin_alt_m = float(origin_alt_m)  # AMSL altitude of NED z = 0 (for NAV_TAKEOFF p7)
         self._land = land_detector if land_detector is not None else LandDetector()
         self._spref = SetpointReference()
+        self._derived = {}  # parameter-derived values: name → (the ParamStore, its generation when built, value)
         self._armed = False
         self._nav = NavState.AUTO_LOITER
         self._nav_after_disarm = NavState.AUTO_LOITER
@@ -793,6 +794,28 @@ class Commander:
         return self.params.get(name)
 
     def _limits(self, takeoff=False) -> Limits:
+        """The reference model's limits from the parameters (takeoff: the climb capped at MPC_TKO_SPEED), built
+        again only after a parameter was stored (ParamStore.generation): every setpoint and Hold uses them."""
+        name = "limits_takeoff" if takeoff else "limits"
+        hit = self._derived_hit(name)
+        if hit is not None:
+            return hit
+        return self._derive(name, self._limits_from_params(takeoff))
+
+    def _derived_hit(self, name):
+        """A parameter-derived value built since the last parameter store, or None (`_derive`)."""
+        cached = self._derived.get(name)
+        if cached is not None and cached[0] is self.params and cached[1] == getattr(self.params, "generation", None):
+            return cached[2]
+        return None
+
+    def _derive(self, name, value):
+        gen = getattr(self.params, "generation", None)
+        if gen is not None:  # a parameter table without a generation counter: built at every use
+            self._derived[name] = (self.params, gen, value)
+        return value
+
+    def _limits_from_params(self, takeoff) -> Limits:
         P = self._param
         v_up = P("MPC_Z_V_AUTO_UP")
         if takeoff:
@@ -802,10 +825,14 @@ class Commander:
                       math.radians(P("MPC_YAWRAUTO_ACC")), BLEND_T_MIN)
 
     def _brake_limits(self) -> BrakeLimits:
-        """PX4's braking: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX reached through MPC_JERK_AUTO."""
+        """PX4's braking: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX reached through MPC_JERK_AUTO (kept until a
+        parameter is stored, as `_limits`: the fence checks use them at every setpoint and every FENCE_CHECK_S)."""
+        hit = self._derived_hit("brake")
+        if hit is not None:
+            return hit
         P = self._param
-        return BrakeLimits(P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"), P("MPC_ACC_DOWN_MAX"),
-                           P("MPC_JERK_AUTO"))
+        return self._derive("brake", BrakeLimits(P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"), P("MPC_ACC_DOWN_MAX"),
+                                                 P("MPC_JERK_AUTO")))
 
     def _say(self, severity, text):
         self._events.append((int(severity), str(text)))

@@ -198,6 +198,9 @@ class ParamStore:
                 raise ValueError(f"default of {why}")
             self._values[s.name] = v
         self._listeners: list[Callable[[str, Any], None]] = []
+        # advances at every store (a value equal to the old one too: -0.0 replacing 0.0 is another value), so what
+        # is derived from parameters can be kept until it does (the commander's Limits, BrakeLimits; issue 14)
+        self.generation = 0
 
     # -- table -----------------------------------------------------------------------------------
     @property
@@ -317,6 +320,7 @@ class ParamStore:
     def _store(self, name, value) -> SetResult:
         old = self._values[name]
         self._values[name] = value
+        self.generation += 1
         changed = value != old
         if changed:
             for cb in list(self._listeners):
