@@ -149,7 +149,7 @@ def test_unrolled_state_is_the_loop_bit_for_bit():
     blends, ±0.0, huge and non-finite times included."""
     rng = random.Random(19)
     for ref in _random_references(rng, 120):
-        assert ref._fast is not None
+        assert ref._fast
         ends = [ref.t0 + e for e, _, _ in ref._seg_pos + ref._seg_yaw]
         times = [ref.t0, ref.t0 - 1e-9, -0.0, 0.0, 1e300, -1e300, float("inf"), float("nan"),
                  *ends, *(e - 1e-12 for e in ends), *(ref.t0 + rng.uniform(-0.5, 6.0) for _ in range(20))]
@@ -162,7 +162,7 @@ def test_unrolled_state_is_the_loop_bit_for_bit():
 def test_state_takes_the_loop_for_tables_of_another_shape():
     short = ([1.0, 2.0], [2.0], [], [], [])  # a table that is not a degree-9 polynomial's
     ref = BlendedReference(0.0, 0.0, ((0.0, 1.0, 0.5),) * 4, ((1.0, (short, None, None), 0.0),))
-    assert ref._fast is None
+    assert not ref._fast
     assert ref.state(0.5)[0] == (0.5 + 0.0625 + (1.0 + 2.0 * 0.5), 1.25 + 2.0, 0.5, 0.0, 0.0)  # tail + δ, δ'
 
 

@@ -108,48 +108,32 @@ def _add(a, b):
 _TABLE_LENGTHS = (10, 9, 8, 7, 6)
 
 
-def _unrolled_row(tabs):
-    """The 40 coefficients of one axis's derivative tables in one flat tuple for `_delta5`, the first of each
-    table as 0 + c·1.0, the value sum() starts from, so `_delta5` adds in sum's order bit for bit.
-    None when the tables are not those of a degree-9 polynomial (`state` then takes the general loop)."""
-    if len(tabs) != 5:
-        return None
-    t0, t1, t2, t3, t4 = tabs
-    if (len(t0), len(t1), len(t2), len(t3), len(t4)) != _TABLE_LENGTHS:
-        return None
-    return (0 + t0[0] * 1.0, *t0[1:], 0 + t1[0] * 1.0, *t1[1:], 0 + t2[0] * 1.0, *t2[1:], 0 + t3[0] * 1.0, *t3[1:],
-            0 + t4[0] * 1.0, *t4[1:])
-
-
-def _delta5(row, p1, p2, p3, p4, p5, p6, p7, p8, p9):
-    """δ and its first four derivatives of one axis at blend time u from the powers p_k = u^k of `_powers`: the
-    sums Σ_k tab[k] p_k of `BlendedReference._state_loop` unrolled, added left to right as its sum() does (the
-    Python 3.10/3.11 sum of floats: plain additions in order; tests/test_hot_path_identities.py checks it)."""
-    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, b0, b1, b2, b3, b4, b5, b6, b7, b8, c0, c1, c2, c3, c4, c5, c6, c7,
-     d0, d1, d2, d3, d4, d5, d6, e0, e1, e2, e3, e4, e5) = row
-    return (a0 + a1 * p1 + a2 * p2 + a3 * p3 + a4 * p4 + a5 * p5 + a6 * p6 + a7 * p7 + a8 * p8 + a9 * p9,
-            b0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4 + b5 * p5 + b6 * p6 + b7 * p7 + b8 * p8,
-            c0 + c1 * p1 + c2 * p2 + c3 * p3 + c4 * p4 + c5 * p5 + c6 * p6 + c7 * p7,
-            d0 + d1 * p1 + d2 * p2 + d3 * p3 + d4 * p4 + d5 * p5 + d6 * p6,
-            e0 + e1 * p1 + e2 * p2 + e3 * p3 + e4 * p4 + e5 * p5)
-
-
-def _unrolled_segments(segs):
-    """`_segments`' output ((s_end, tables per axis, origin), ...) with each axis's tables as a `_delta5` row;
-    None if any table is not shaped as a degree-9 polynomial's."""
-    out = []
-    for end, tables, origin in segs:
-        rows = []
+def _degree9_shaped(segs) -> bool:
+    """Every axis's tables in `segs` (`_segments`' output) are those of a degree-9 polynomial (or None): what
+    `_delta5` unpacks."""
+    for _, tables, _ in segs:
         for tabs in tables:
-            if tabs is None:
-                rows.append(None)
-                continue
-            row = _unrolled_row(tabs)
-            if row is None:
-                return None
-            rows.append(row)
-        out.append((end, tuple(rows), origin))
-    return tuple(out)
+            if tabs is not None and (len(tabs) != 5 or tuple(map(len, tabs)) != _TABLE_LENGTHS):
+                return False
+    return True
+
+
+def _delta5(tabs, p1, p2, p3, p4, p5, p6, p7, p8, p9):
+    """δ and its first four derivatives of one axis at blend time u from its derivative tables and the powers
+    p_k = u^k of `_powers`: the sums `sum(map(mul, tab, pw))` of `BlendedReference._state_loop` unrolled, with the
+    same operations in the same order (sum starts at 0 + tab[0]·1.0, then adds each product; the Python 3.10/3.11
+    sum of floats is plain additions in order; tests/test_hot_path_identities.py checks it)."""
+    a, b, c, d, e = tabs
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    c0, c1, c2, c3, c4, c5, c6, c7 = c
+    d0, d1, d2, d3, d4, d5, d6 = d
+    e0, e1, e2, e3, e4, e5 = e
+    return (0.0 + a0 * 1.0 + a1 * p1 + a2 * p2 + a3 * p3 + a4 * p4 + a5 * p5 + a6 * p6 + a7 * p7 + a8 * p8 + a9 * p9,
+            0.0 + b0 * 1.0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4 + b5 * p5 + b6 * p6 + b7 * p7 + b8 * p8,
+            0.0 + c0 * 1.0 + c1 * p1 + c2 * p2 + c3 * p3 + c4 * p4 + c5 * p5 + c6 * p6 + c7 * p7,
+            0.0 + d0 * 1.0 + d1 * p1 + d2 * p2 + d3 * p3 + d4 * p4 + d5 * p5 + d6 * p6,
+            0.0 + e0 * 1.0 + e1 * p1 + e2 * p2 + e3 * p3 + e4 * p4 + e5 * p5)
 
 
 def _segments(piece_coeffs):
@@ -210,10 +194,9 @@ class BlendedReference:
         # the state at the vehicle time the tick flew) use the same instant
         self._last_sample = self._last_state = (None, None)
         # once per re-plan, not per sample (issue 14): the tails as (p, v, ½a, a) (½a is what `state` multiplies
-        # first), the segments' tables flattened for `_delta5` (None: a table of another shape, the general loop)
+        # first); `_delta5` evaluates the tables if they are all degree-9 shaped, else `state` takes the loop
         self._tails_h = tuple((p, v, 0.5 * a, a) for p, v, a in tl)
-        fast_pos, fast_yaw = _unrolled_segments(seg_pos), _unrolled_segments(seg_yaw)
-        self._fast = (fast_pos, fast_yaw) if fast_pos is not None and fast_yaw is not None else None
+        self._fast = _degree9_shaped(seg_pos) and _degree9_shaped(seg_yaw)
 
     @classmethod
     def rest(cls, t, position, yaw, kind="rest"):
@@ -237,7 +220,7 @@ class BlendedReference:
         last_t, last = self._last_state
         if t == last_t and t != 0.0:  # memo as in `sample`
             return last
-        if self._fast is None:
+        if not self._fast:
             return self._state_loop(t)
         out = self._state_unrolled(t)
         self._last_state = (t, out)
@@ -253,9 +236,8 @@ class BlendedReference:
         z = [pz + vz * tau + hz * tau * tau, vz + az * tau, az, 0.0, 0.0]
         w = [pw + vw * tau + hw * tau * tau, vw + aw * tau, aw, 0.0, 0.0]
         s = t - self.t0
-        fast_pos, fast_yaw = self._fast
-        for segs, axes in ((fast_pos, (x, y, z)), (fast_yaw, (w,))):
-            for end, rows, origin in segs:
+        for segs, axes in ((self._seg_pos, (x, y, z)), (self._seg_yaw, (w,))):
+            for end, tables, origin in segs:
                 if s < end:
                     u = s - origin
                     p1 = 1.0 * u  # `_powers`: 1.0 * u, (1.0 * u) * u, ...
@@ -267,9 +249,9 @@ class BlendedReference:
                     p7 = p6 * u
                     p8 = p7 * u
                     p9 = p8 * u
-                    for d, row in zip(axes, rows):
-                        if row is not None:
-                            d0, d1, d2, d3, d4 = _delta5(row, p1, p2, p3, p4, p5, p6, p7, p8, p9)
+                    for d, tabs in zip(axes, tables):
+                        if tabs is not None:
+                            d0, d1, d2, d3, d4 = _delta5(tabs, p1, p2, p3, p4, p5, p6, p7, p8, p9)
                             d[0] += d0
                             d[1] += d1
                             d[2] += d2
