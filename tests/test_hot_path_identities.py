@@ -316,3 +316,32 @@ def test_parameter_derived_limits_follow_every_store():
         takeoff = rng.random() < 0.3
         lim, brake = fresh(cmd, takeoff)
         assert _bits(cmd._limits(takeoff)) == _bits(lim) and _bits(cmd._brake_limits()) == _bits(brake)
+
+
+def test_solve_axis_is_the_composition_of_its_helpers():
+    """braking.solve_axis with _v_gain / _ramp_time written out gives what the composition gave."""
+    from fcu.commander import braking as b
+
+    def solve_as_before(v0, a0, a_neg, a_pos, jerk):
+        lo, hi = -a_neg, a_pos
+        f_lo, f_hi = b._v_gain(v0, a0, lo, jerk), b._v_gain(v0, a0, hi, jerk)
+        if f_lo >= 0.0:
+            a1 = lo
+            T2 = f_lo / a_neg if a_neg > 0.0 else 0.0
+        elif f_hi <= 0.0:
+            a1 = hi
+            T2 = -f_hi / a_pos if a_pos > 0.0 else 0.0
+        else:
+            a1 = b._root_closed_form_loop(v0, a0, lo, hi, jerk)
+            if a1 is None:
+                a1 = b._root_bisect(v0, a0, lo, hi, jerk)
+            T2 = 0.0
+        return a1, b._ramp_time(a1 - a0, jerk), T2, b._ramp_time(a1, jerk)
+    rng = random.Random(26)
+    for _ in range(20000):
+        jerk = rng.choice((4.0, 1.0, 40.0, rng.uniform(0.05, 100.0)))
+        rj = b.RAMP_MIN_S * jerk
+        a_neg, a_pos = rng.choice(((3.0, 3.0), (4.0, 3.0), (0.0, 3.0), (rng.uniform(0.01, 10), rng.uniform(0.01, 10))))
+        a0 = rng.choice((0.0, -0.0, rj, -rj, a_pos, -a_neg, rng.uniform(-12, 12), rng.uniform(-1e-9, 1e-9)))
+        v0 = rng.choice((0.0, -0.0, rng.uniform(-15, 15), rng.uniform(-1e-6, 1e-6)))
+        assert _bits(b.solve_axis(v0, a0, a_neg, a_pos, jerk)) == _bits(solve_as_before(v0, a0, a_neg, a_pos, jerk))

@@ -84,7 +84,17 @@ def solve_axis(v0: float, a0: float, a_neg: float, a_pos: float, jerk: float) ->
     """(a1, T1, T2, T3) of the stop of one axis (module docstring, step 2). a_neg / a_pos: the largest
     deceleration allowed towards -/+ (m/s²); the end speed is a non-decreasing function of a1, so bisect."""
     lo, hi = -a_neg, a_pos
-    f_lo, f_hi = _v_gain(v0, a0, lo, jerk), _v_gain(v0, a0, hi, jerk)
+    R = RAMP_MIN_S
+    # _v_gain(v0, a0, lo / hi, jerk) with `_ramp_time` written out (max(x, R) is R if R > x else x): the same
+    # operations (tests/test_hot_path_identities.py); the geofence solves three axes per predicted stop (issue 14)
+    d = lo - a0
+    r1 = (R if R > (x := abs(d) / jerk) else x) if d != 0.0 else 0.0
+    r3 = (R if R > (x := abs(lo) / jerk) else x) if lo != 0.0 else 0.0
+    f_lo = v0 + 0.5 * (a0 + lo) * r1 + 0.5 * lo * r3
+    d = hi - a0
+    r1 = (R if R > (x := abs(d) / jerk) else x) if d != 0.0 else 0.0
+    r3 = (R if R > (x := abs(hi) / jerk) else x) if hi != 0.0 else 0.0
+    f_hi = v0 + 0.5 * (a0 + hi) * r1 + 0.5 * hi * r3
     if f_lo >= 0.0:  # even the full limit towards - does not stop it in the ramps: hold it
         a1 = lo
         T2 = f_lo / a_neg if a_neg > 0.0 else 0.0
