@@ -115,7 +115,7 @@ def test_derivative_tables_are_those_of_the_plain_loop():
     rng = random.Random(18)
     for _ in range(2000):
         c = [rng.choice((0.0, -0.0, rng.uniform(-1e3, 1e3) * 10.0 ** rng.randint(-12, 6)))
-             for _ in range(rng.randint(0, 12))]
+             for _ in range(rng.choice((10, rng.randint(0, 12))))]  # 10: the unrolled degree-9 case
         want = [list(c)]
         for _ in range(4):
             want.append([i * want[-1][i] for i in range(1, len(want[-1]))])

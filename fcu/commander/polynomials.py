@@ -133,6 +133,15 @@ def blend_coefficients(L: int, d: tuple, T: float, n: int = DEGREE + 1) -> list:
 
 def derivative_tables(c: list) -> tuple:
     """Coefficient lists of the polynomial and its first four derivatives."""
+    if len(c) == DEGREE + 1:  # every blend's: `_deriv` four times, written out (c_i · i, the same products)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = c
+        d1 = [c1 * 1, c2 * 2, c3 * 3, c4 * 4, c5 * 5, c6 * 6, c7 * 7, c8 * 8, c9 * 9]
+        e1, e2, e3, e4, e5, e6, e7, e8, e9 = d1
+        d2 = [e2 * 1, e3 * 2, e4 * 3, e5 * 4, e6 * 5, e7 * 6, e8 * 7, e9 * 8]
+        f1, f2, f3, f4, f5, f6, f7, f8 = d2
+        d3 = [f2 * 1, f3 * 2, f4 * 3, f5 * 4, f6 * 5, f7 * 6, f8 * 7]
+        g1, g2, g3, g4, g5, g6, g7 = d3
+        return [c0, c1, c2, c3, c4, c5, c6, c7, c8, c9], d1, d2, d3, [g2 * 1, g3 * 2, g4 * 3, g5 * 4, g6 * 5, g7 * 6]
     tables = [list(c)]
     for _ in range(N_DERIV - 1):
         tables.append(_deriv(tables[-1]))
