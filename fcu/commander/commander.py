@@ -88,7 +88,6 @@ HealthAndArmingChecks/checks/offboardCheck.cpp; https://docs.px4.io/main/en/flig
 """
 from __future__ import annotations
 
-import copy
 import math
 from typing import NamedTuple
 
@@ -143,11 +142,23 @@ class TickOutput(NamedTuple):
     attitude: object = None  # fcu.core.attitude_control.AttitudeTarget: fly Lee's attitude mode (attitude_offboard.py)
 
 
-def _finite_seq(values, n) -> bool:
+def _finite_floats(values, n):
+    """`values` as a tuple of n floats if it has n entries and every one reads as a finite number, else None: the
+    check `len(values) == n and all(isfinite(float(c)) for c in values)` (TypeError / ValueError: None) and the
+    float() conversion `on_state` does after it, in one pass (issue 14; tests/test_hot_path_identities.py)."""
+    isfinite = math.isfinite
     try:
-        return len(values) == n and all(math.isfinite(float(c)) for c in values)
+        if len(values) != n:
+            return None
+        out = []
+        for c in values:
+            f = float(c)
+            if not isfinite(f):
+                return None
+            out.append(f)
     except (TypeError, ValueError):
-        return False
+        return None
+    return tuple(out)
 
 
 class Commander:
@@ -163,6 +174,7 @@ class Commander:
         self.origin_alt_m = float(origin_alt_m)  # AMSL altitude of NED z = 0 (for NAV_TAKEOFF p7)
         self._land = land_detector if land_detector is not None else LandDetector()
         self._spref = SetpointReference()
+        self._derived = {}  # parameter-derived values: name → (the ParamStore, its generation when built, value)
         self._armed = False
         self._nav = NavState.AUTO_LOITER
         self._nav_after_disarm = NavState.AUTO_LOITER
@@ -279,14 +291,22 @@ class Commander:
     def on_state(self, now, x, v, q, Omega) -> bool:
         """Vehicle state at vehicle time `now`: x, v NED (m, m/s), q w-x-y-z body FRD → NED, Ω body FRD
         (rad/s). A non-finite or malformed state is refused (returns False) and changes nothing."""
-        if not (_finite_seq(x, 3) and _finite_seq(v, 3) and _finite_seq(q, 4) and _finite_seq(Omega, 3)):
+        x = _finite_floats(x, 3)
+        if x is None:
             return False
-        n = math.sqrt(sum(float(c) * float(c) for c in q))
+        v = _finite_floats(v, 3)
+        if v is None:
+            return False
+        q = _finite_floats(q, 4)
+        if q is None or _finite_floats(Omega, 3) is None:
+            return False
+        q0, q1, q2, q3 = q
+        n = math.sqrt(sum((q0 * q0, q1 * q1, q2 * q2, q3 * q3)))
         if not 0.5 < n < 1.5:
             return False
-        q = tuple(float(c) / n for c in q)
-        self._x = tuple(float(c) for c in x)
-        self._v = tuple(float(c) for c in v)
+        q = (q0 / n, q1 / n, q2 / n, q3 / n)
+        self._x = x
+        self._v = v
         self._q = q
         self._R = quat_to_R(q)
         self._yaw = yaw_from_R(self._R)
@@ -393,7 +413,7 @@ class Commander:
         if why is None and fly:
             spref = self._spref
             if fence.enabled:  # plan on a copy: a refused setpoint must leave the stream state untouched
-                spref = copy.copy(spref)
+                spref = spref.copy()
             spref.stream_speed = 2.0 * self._param("MPC_XY_CRUISE")
             if self.attitude_offboard.active:  # from attitude flight: start from the vehicle (attitude_offboard.py)
                 ref = spref.engage(now, self._ref, sp, now, self._limits())
@@ -774,6 +794,28 @@ class Commander:
         return self.params.get(name)
 
     def _limits(self, takeoff=False) -> Limits:
+        """The reference model's limits from the parameters (takeoff: the climb capped at MPC_TKO_SPEED), built
+        again only after a parameter was stored (ParamStore.generation): every setpoint and Hold uses them."""
+        name = "limits_takeoff" if takeoff else "limits"
+        hit = self._derived_hit(name)
+        if hit is not None:
+            return hit
+        return self._derive(name, self._limits_from_params(takeoff))
+
+    def _derived_hit(self, name):
+        """A parameter-derived value built since the last parameter store, or None (`_derive`)."""
+        cached = self._derived.get(name)
+        if cached is not None and cached[0] is self.params and cached[1] == getattr(self.params, "generation", None):
+            return cached[2]
+        return None
+
+    def _derive(self, name, value):
+        gen = getattr(self.params, "generation", None)
+        if gen is not None:  # a parameter table without a generation counter: built at every use
+            self._derived[name] = (self.params, gen, value)
+        return value
+
+    def _limits_from_params(self, takeoff) -> Limits:
         P = self._param
         v_up = P("MPC_Z_V_AUTO_UP")
         if takeoff:
@@ -783,10 +825,14 @@ class Commander:
                       math.radians(P("MPC_YAWRAUTO_ACC")), BLEND_T_MIN)
 
     def _brake_limits(self) -> BrakeLimits:
-        """PX4's braking: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX reached through MPC_JERK_AUTO."""
+        """PX4's braking: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX reached through MPC_JERK_AUTO (kept until a
+        parameter is stored, as `_limits`: the fence checks use them at every setpoint and every FENCE_CHECK_S)."""
+        hit = self._derived_hit("brake")
+        if hit is not None:
+            return hit
         P = self._param
-        return BrakeLimits(P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"), P("MPC_ACC_DOWN_MAX"),
-                           P("MPC_JERK_AUTO"))
+        return self._derive("brake", BrakeLimits(P("MPC_ACC_HOR"), P("MPC_ACC_UP_MAX"), P("MPC_ACC_DOWN_MAX"),
+                                                 P("MPC_JERK_AUTO")))
 
     def _say(self, severity, text):
         self._events.append((int(severity), str(text)))

@@ -94,6 +94,10 @@ _BASIS = {(L, k): [float(x) for x in _basis_exact(L, k)] for L in LEVELS for k i
 # (i, B_i, k - i) for the nonzero coefficients of each basis polynomial, i ascending (blend_coefficients' hot loop)
 _NONZERO = {(L, k): tuple((i, Bi, k - i) for i, Bi in enumerate(c) if Bi != 0.0) for (L, k), c in _BASIS.items()}
 
+# ... and those with i < n, for each n (blend_coefficients' `n`: the loop needs no test of i then)
+_NONZERO_UP_TO = {n: {key: tuple(t for t in terms if t[0] < n) for key, terms in _NONZERO.items()}
+                  for n in range(DEGREE + 2)}
+
 # Sup norms of B' and B'' on [0, 1] (grid maxima, inflated by 1 % to stay conservative), used for
 # cheap sufficient checks of speed and acceleration limits without sampling a plan.
 MAX_D1 = {key: 1.01 * _max_abs(_deriv(c)) for key, c in _BASIS.items()}
@@ -116,20 +120,28 @@ def blend_coefficients(L: int, d: tuple, T: float, n: int = DEGREE + 1) -> list:
     coefficients (the same values: each is summed over k in the same order), e.g. δ(0), δ'(0) for a stop.
     """
     out = [0.0] * n
+    terms = _NONZERO_UP_TO[max(0, min(n, DEGREE + 1))]
     for k in range(L, N_DERIV):
         dk = d[k]
         if dk == 0.0:
             continue
-        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i), over the nonzero B_i
-        for i, Bi, e in _NONZERO[(L, k)]:
-            if i >= n:
-                break
+        # δ(τ) = Σ_i B_i d_k T^k (τ/T)^i  →  coefficient of τ^i is B_i d_k T^(k-i), over the nonzero B_i with i < n
+        for i, Bi, e in terms[(L, k)]:
             out[i] += Bi * dk * T ** e
     return out
 
 
 def derivative_tables(c: list) -> tuple:
     """Coefficient lists of the polynomial and its first four derivatives."""
+    if len(c) == DEGREE + 1:  # every blend's: `_deriv` four times, written out (c_i · i, the same products)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = c
+        d1 = [c1 * 1, c2 * 2, c3 * 3, c4 * 4, c5 * 5, c6 * 6, c7 * 7, c8 * 8, c9 * 9]
+        e1, e2, e3, e4, e5, e6, e7, e8, e9 = d1
+        d2 = [e2 * 1, e3 * 2, e4 * 3, e5 * 4, e6 * 5, e7 * 6, e8 * 7, e9 * 8]
+        f1, f2, f3, f4, f5, f6, f7, f8 = d2
+        d3 = [f2 * 1, f3 * 2, f4 * 3, f5 * 4, f6 * 5, f7 * 6, f8 * 7]
+        g1, g2, g3, g4, g5, g6, g7 = d3
+        return [c0, c1, c2, c3, c4, c5, c6, c7, c8, c9], d1, d2, d3, [g2 * 1, g3 * 2, g4 * 3, g5 * 4, g6 * 5, g7 * 6]
     tables = [list(c)]
     for _ in range(N_DERIV - 1):
         tables.append(_deriv(tables[-1]))

@@ -104,6 +104,38 @@ def _add(a, b):
     return [x + y for x, y in zip(a, b)]
 
 
+# The derivative tables of a degree-9 blend: δ, δ', .., δ⁗ have 10, 9, 8, 7, 6 coefficients (derivative_tables).
+_TABLE_LENGTHS = (10, 9, 8, 7, 6)
+
+
+def _degree9_shaped(segs) -> bool:
+    """Every axis's tables in `segs` (`_segments`' output) are those of a degree-9 polynomial (or None): what
+    `_delta5` unpacks."""
+    for _, tables, _ in segs:
+        for tabs in tables:
+            if tabs is not None and (len(tabs) != 5 or tuple(map(len, tabs)) != _TABLE_LENGTHS):
+                return False
+    return True
+
+
+def _delta5(tabs, p1, p2, p3, p4, p5, p6, p7, p8, p9):
+    """δ and its first four derivatives of one axis at blend time u from its derivative tables and the powers
+    p_k = u^k of `_powers`: the sums `sum(map(mul, tab, pw))` of `BlendedReference._state_loop` unrolled, with the
+    same operations in the same order (sum starts at 0 + tab[0]·1.0, then adds each product; the Python 3.10/3.11
+    sum of floats is plain additions in order; tests/test_hot_path_identities.py checks it)."""
+    a, b, c, d, e = tabs
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    c0, c1, c2, c3, c4, c5, c6, c7 = c
+    d0, d1, d2, d3, d4, d5, d6 = d
+    e0, e1, e2, e3, e4, e5 = e
+    return (0.0 + a0 * 1.0 + a1 * p1 + a2 * p2 + a3 * p3 + a4 * p4 + a5 * p5 + a6 * p6 + a7 * p7 + a8 * p8 + a9 * p9,
+            0.0 + b0 * 1.0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4 + b5 * p5 + b6 * p6 + b7 * p7 + b8 * p8,
+            0.0 + c0 * 1.0 + c1 * p1 + c2 * p2 + c3 * p3 + c4 * p4 + c5 * p5 + c6 * p6 + c7 * p7,
+            0.0 + d0 * 1.0 + d1 * p1 + d2 * p2 + d3 * p3 + d4 * p4 + d5 * p5 + d6 * p6,
+            0.0 + e0 * 1.0 + e1 * p1 + e2 * p2 + e3 * p3 + e4 * p4 + e5 * p5)
+
+
 def _segments(piece_coeffs):
     """Piecewise derivative tables for a group from [(T, [coefficients per axis or None])].
 
@@ -133,7 +165,7 @@ class BlendedReference:
     """
 
     __slots__ = ("t0", "t_end_pos", "t_end_yaw", "t_anchor", "tails", "levels", "_seg_pos", "_seg_yaw", "kind",
-                 "target", "target_yaw", "_rest_sample", "_last_sample", "_last_state")
+                 "target", "target_yaw", "_rest_sample", "_last_sample", "_last_state", "_tails_h", "_fast")
 
     def __init__(self, t0, t_anchor, tails, seg_pos=(), seg_yaw=(), kind="plan", target=None, target_yaw=None,
                  levels=(POSITION,) * 4):
@@ -161,6 +193,10 @@ class BlendedReference:
         # (t, sample(t)), (t, state(t)): the tick, the fence check and the next setpoint's re-plan (which starts from
         # the state at the vehicle time the tick flew) use the same instant
         self._last_sample = self._last_state = (None, None)
+        # once per re-plan, not per sample (issue 14): the tails as (p, v, ½a, a) (½a is what `state` multiplies
+        # first); `_delta5` evaluates the tables if they are all degree-9 shaped, else `state` takes the loop
+        self._tails_h = tuple((p, v, 0.5 * a, a) for p, v, a in tl)
+        self._fast = _degree9_shaped(seg_pos) and _degree9_shaped(seg_yaw)
 
     @classmethod
     def rest(cls, t, position, yaw, kind="rest"):
@@ -184,6 +220,49 @@ class BlendedReference:
         last_t, last = self._last_state
         if t == last_t and t != 0.0:  # memo as in `sample`
             return last
+        if not self._fast:
+            return self._state_loop(t)
+        out = self._state_unrolled(t)
+        self._last_state = (t, out)
+        return out
+
+    def _state_unrolled(self, t) -> tuple:
+        """`_state_loop` with its loops over coefficients unrolled (`_delta5`): the same operations in the same
+        order, so the same bits (tests/test_hot_path_identities.py), several times cheaper (issue 14)."""
+        tau = t - self.t_anchor
+        (px, vx, hx, ax), (py, vy, hy, ay), (pz, vz, hz, az), (pw, vw, hw, aw) = self._tails_h
+        x = [px + vx * tau + hx * tau * tau, vx + ax * tau, ax, 0.0, 0.0]
+        y = [py + vy * tau + hy * tau * tau, vy + ay * tau, ay, 0.0, 0.0]
+        z = [pz + vz * tau + hz * tau * tau, vz + az * tau, az, 0.0, 0.0]
+        w = [pw + vw * tau + hw * tau * tau, vw + aw * tau, aw, 0.0, 0.0]
+        s = t - self.t0
+        for segs, axes in ((self._seg_pos, (x, y, z)), (self._seg_yaw, (w,))):
+            for end, tables, origin in segs:
+                if s < end:
+                    u = s - origin
+                    p1 = 1.0 * u  # `_powers`: 1.0 * u, (1.0 * u) * u, ...
+                    p2 = p1 * u
+                    p3 = p2 * u
+                    p4 = p3 * u
+                    p5 = p4 * u
+                    p6 = p5 * u
+                    p7 = p6 * u
+                    p8 = p7 * u
+                    p9 = p8 * u
+                    for d, tabs in zip(axes, tables):
+                        if tabs is not None:
+                            d0, d1, d2, d3, d4 = _delta5(tabs, p1, p2, p3, p4, p5, p6, p7, p8, p9)
+                            d[0] += d0
+                            d[1] += d1
+                            d[2] += d2
+                            d[3] += d3
+                            d[4] += d4
+                    break
+        return tuple(x), tuple(y), tuple(z), tuple(w)
+
+    def _state_loop(self, t) -> tuple:
+        """`state` as first written: the general loop over tables of any length (those not shaped as a degree-9
+        polynomial's take it)."""
         tau = t - self.t_anchor
         out = [[p + v * tau + 0.5 * a * tau * tau, v + a * tau, a, 0.0, 0.0] for p, v, a in self.tails]
         s = t - self.t0
@@ -274,13 +353,17 @@ def _bound(level, d, T):
     bv = ba = 0.0
     if T <= 0.0:
         return bv, ba
-    for k in range(level, N_DERIV):
+    for k, max_d1, max_d2 in _MAX_D12[level]:
         dk = d[k]
         if dk:
             m = abs(dk)
-            bv += m * T ** (k - 1) * MAX_D1[(level, k)]
-            ba += m * T ** (k - 2) * MAX_D2[(level, k)]
+            bv += m * T ** (k - 1) * max_d1
+            ba += m * T ** (k - 2) * max_d2
     return bv, ba
+
+
+# (k, MAX_D1[(L, k)], MAX_D2[(L, k)]) for k = L..4, per level L: `_bound`'s loop without building its keys
+_MAX_D12 = {L: tuple((k, MAX_D1[(L, k)], MAX_D2[(L, k)]) for k in range(L, N_DERIV)) for L in (0, 1, 2)}
 
 
 def _piece_coeffs(pieces_per_axis):
