@@ -67,6 +67,7 @@ SAFE_RESEND_S = 0.02  # state feed lost: the safe command goes to the plant this
 SELF_STALL_S = 0.25  # the loop did not run for this long: it was us that stalled (see _wall_duties)
 WAITING_LOG_S = 5.0  # no state from the plant yet: one "waiting for the plant" line this often (wall clock)
 PARAM_LINES_PER_S = 10  # "param X = v" lines a second at most; more changes are summed up in one line
+REJECTS_CHECK_S = 0.1  # how often the reject counters are looked at for the once-a-second log line (wall clock)
 SYNC_POLL_S = 0.01  # a state held for the synchronous client: how often the wait's bound is checked (wall)
 
 
@@ -206,6 +207,7 @@ class FcuApp:
         self._params_lines = 0  # parameter-change lines in that window
         self._params_pending = {}  # name -> (changes, last value) not logged yet
         self._rejects_logged_at = 0.0
+        self._rejects_checked_at = 0.0  # the reject counters are summed at most every REJECTS_CHECK_S (wall)
         self._last_nav = None
         self._custom_mode = 0
         self._last_offboard_lost = False
@@ -669,8 +671,9 @@ class FcuApp:
             pending, self._params_pending = self._params_pending, {}
             self.log("more param changes (not logged one by one): " + ", ".join(
                 f"{k} = {v} (x{n})" for k, (n, v) in sorted(pending.items())))
-        if wall - self._rejects_logged_at < 1.0:
+        if wall - self._rejects_logged_at < 1.0 or wall - self._rejects_checked_at < REJECTS_CHECK_S:
             return
+        self._rejects_checked_at = wall  # (summing every link's counters at every servicing cost each step)
         total = {}
         for src, counter, last in ([(l.name, l.codec.rejects, l.codec.last_reject) for l in self.links]
                                    + [("plant", self.plant.codec.rejects, self.plant.codec.last_reject)]):
