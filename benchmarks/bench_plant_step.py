@@ -10,8 +10,11 @@ Run:  .venv/bin/python benchmarks/bench_plant_step.py --steps 20000 --instance 4
 Prints one JSON line: steps, whole-step cost (median / p99 / mean µs), its thread CPU per step (time.thread_time over
 the whole run, the fake fcu's part taken out), and per phase median / p99 / mean µs:
 
-- ``wait``: readiness checks before a receive (``UdpEndpoint.wait_readable``: select() and a MSG_PEEK);
-- ``receive``: the datagrams read (``recv_all``) and handled: decode, peer lock, the lockstep offer;
+- ``wait``: readiness checks before a receive (``UdpEndpoint.wait_readable``: select(), clock reads and a MSG_PEEK;
+  or ``UdpEndpoint.readable``: one select());
+- ``receive``: reading the datagrams (``UdpEndpoint.recv_all`` / ``recv_one``: the recvfrom calls, the last one of
+  ``recv_all`` failing with EAGAIN);
+- ``decode``: handling them (``PlantServer._on_datagram``): decode, peer lock, the lockstep offer;
 - ``physics``: ``Plant.step`` (the RK4 step, rotors, payload);
 - ``encode``: the state to send (``measured_state`` and the ODOMETRY frame);
 - ``send``: the ``sendto`` of the state (and, at 1 Hz wall, of the plant's HEARTBEAT);
@@ -36,7 +39,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 SEED = os.path.join(ROOT, "configs", "scenarios", "seed_lissajous.toml")
-PHASES = ("wait", "receive", "physics", "encode", "send", "telemetry", "other")
+PHASES = ("wait", "receive", "decode", "physics", "encode", "send", "telemetry", "other")
 
 
 def main() -> int:
@@ -121,8 +124,11 @@ def main() -> int:
                     after(*a)
         setattr(obj, attr, wrapper)
 
-    timed(ep, "wait_readable", "wait")
-    timed(server, "_drain", "receive")
+    for name, phase in (("wait_readable", "wait"), ("readable", "wait"), ("recv_all", "receive"),
+                        ("recv_one", "receive")):
+        if hasattr(ep, name):  # the names before and after issue 14's changes
+            timed(ep, name, phase)
+    timed(server, "_on_datagram", "decode")
     timed(plant, "step", "physics")
     timed(ep, "send_to", "send", after=lambda frame, addr: fake_fcu(frame))
     timed(server, "_send_state", "encode")  # includes send: taken out below

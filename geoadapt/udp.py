@@ -35,6 +35,7 @@ RECV_BUFSIZE = 65535
 _IP_RECVERR = 11  # linux/in.h; not exported by the socket module
 _IPV6_RECVERR = 25  # linux/in6.h
 _MSG_ERRQUEUE = 0x2000  # linux/socket.h
+_select = select.select
 
 
 class PortInUseError(OSError):
@@ -96,6 +97,7 @@ class UdpEndpoint:
             sock.close()
             raise
         self.sock = sock
+        self._fds = (sock.fileno(),)  # for readable(): select() takes a plain fd without a fileno() call
         self.local_addr: tuple = sock.getsockname()
         self.max_peers = int(max_peers)
         self.track_peers = bool(track_peers)
@@ -217,6 +219,41 @@ class UdpEndpoint:
         self.rx_datagrams += len(out)
         return out
 
+    def recv_one(self) -> tuple[bytes, tuple] | None:
+        """The next waiting datagram as ``(bytes, addr)``, or None if there is none: one ``recvfrom`` when a
+        datagram is waiting (``recv_all`` needs a second, failing one to learn that the queue is empty), for a
+        loop that wants one message and may stop there (the plant's lockstep answer). Errors as ``recv_all``."""
+        recv_into = self.sock.recvfrom_into
+        for _ in range(64):  # bounded: a run of ICMP refusals cannot hold the caller
+            try:
+                nbytes, addr = recv_into(self._buf, RECV_BUFSIZE)
+            except (BlockingIOError, InterruptedError):
+                if self.report_icmp and self._drain_errqueue():
+                    continue
+                return None
+            except ConnectionRefusedError:
+                self._count("refused", "ICMP port unreachable reported on receive")
+                continue
+            except OSError as e:
+                if self.closed:
+                    raise
+                self._count(errno.errorcode.get(e.errno or 0, "oserror").lower(), f"recvfrom: {e.strerror}")
+                return None
+            self.rx_datagrams += 1
+            if self.track_peers:
+                self.add_peer(addr)
+            return bytes(self._view[:nbytes]), addr
+        return None
+
+    def readable(self, timeout_s: float) -> bool:
+        """One ``select()`` on the socket, up to ``timeout_s``: True if it is readable, i.e. a datagram *or a
+        pending error* is waiting (the receive that follows tells which and counts the error). Cheaper than
+        :meth:`wait_readable` (no clock reads, no MSG_PEEK) for a caller that receives right after anyway."""
+        try:
+            return bool(_select(self._fds, (), (), timeout_s)[0])
+        except InterruptedError:  # pragma: no cover - PEP 475 retries select itself
+            return False
+
     def _peek_ready(self) -> bool:
         """Non-blocking: is a datagram waiting? Swallows (and counts) pending ICMP errors."""
         try:
@@ -267,6 +304,7 @@ class UdpEndpoint:
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
         self.sock.close()
+        self._fds = (-1,)  # readable() on a closed endpoint raises (ValueError) instead of watching a reused fd
 
     def __enter__(self) -> "UdpEndpoint":
         return self

@@ -120,9 +120,10 @@ def pymavlink_odometry(seq: int, sysid: int, t_usec: int, s) -> bytes:
         t_usec, 1, 1, *s.position, list(s.attitude), *s.velocity, *s.body_rates, [NAN] * 21, [NAN] * 21, 0, 6, 100))
 
 
-@pytest.fixture(scope="module")
-def run():
-    """One in-process lockstep run of N_STEPS steps: (cfg, instance, frames received, telemetry samples, stats)."""
+@pytest.fixture(scope="module", params=[0.0003, 0.0], ids=["spin", "select"])
+def run(request):
+    """One in-process lockstep run of N_STEPS steps: (cfg, instance, fake fcu, telemetry samples, stats), with the
+    default spin (the answer is taken by a poll) and without (by a select() wake-up)."""
     import zenoh
 
     from geoadapt.telemetry.publisher import TelemetrySubscriber
@@ -137,6 +138,7 @@ def run():
         "plant.noise.velocity_std=0.02", "plant.noise.attitude_std=0.003", "plant.noise.rate_std=0.01",
         "plant.wind.force=[0.5, -0.25, 0.125]",
         "plant.payload_events=[{t_s = 0.3, mass_scale = 1.25, inertia_scale = 1.5}]",
+        f"plant.spin_s={request.param}",
     ], variant="adaptive")
     zbase = cfg["link.zenoh_port_base"]
     router = zenoh.open(daemon_config(instance, "fcu", zbase))  # stands in for the fcu's router
@@ -250,3 +252,41 @@ def test_every_telemetry_sample_is_the_long_ways_payload(run):
     assert all(s["real_time_factor"] >= 0.0 and math.isfinite(s["real_time_factor"]) for s in sims)
     assert stats["telemetry_dropped"] == 0 and stats["telemetry_published"] == len(samples)
 
+
+
+F32_EDGES = (0.0, -0.0, 1e-45, -1.5, 3.4028234e38, 1e-300, NAN, math.inf, -math.inf)
+
+
+@pytest.mark.parametrize("value", [*F32_EDGES, 3.5e38, 1e300])
+def test_truth_encoder_is_the_generic_encoder_byte_for_byte(value):
+    """The precompiled plant/truth packer against MsgType.encode: the same bytes for ordinary, extreme and
+    non-finite values (NaN, inf pack as float32 NaN, inf in both), the same exception beyond float32's range."""
+    import random
+
+    from plant.core.rigid_body import RigidBodyState
+    from plant.daemon.telemetry import truth_encoder
+
+    mt = TOPIC_TYPES["plant/truth"]
+    fast = truth_encoder(mt)
+    assert fast.__name__ == "encode"  # the shortcut, not the fallback: the .msg layout is the expected one
+    rng = random.Random(14)
+    for i in range(200):
+        vals = [rng.uniform(-1e3, 1e3) for _ in range(13)]
+        vals[i % 13] = value
+        s = RigidBodyState(tuple(vals[0:3]), tuple(vals[3:6]), tuple(vals[6:10]), tuple(vals[10:13]))
+        t = rng.randrange(2**64) if i % 2 else i * PERIOD_US
+        try:
+            want = mt.encoder(t, t, 1, s.position, s.attitude, 1, s.velocity, s.body_rates, ZERO3, ZERO3, ZERO3, 0, 0)
+        except Exception as e:  # noqa: BLE001 - the shortcut must fail the same way
+            with pytest.raises(type(e)):
+                fast(t, s)
+            continue
+        assert fast(t, s) == want
+        assert mt.decode(want)["timestamp_sample"] == t
+
+
+def test_truth_encoder_falls_back_to_the_generic_encoder_for_another_layout():
+    from plant.daemon.telemetry import truth_encoder
+
+    other = TOPIC_TYPES["plant/wind"]  # not VehicleOdometry's layout
+    assert truth_encoder(other).__name__ == "encode_generic"

@@ -179,6 +179,46 @@ def test_wait_readable_timeout_and_spin(make):
         assert rx.recv_all()[0][0] == b"later"
 
 
+def test_recv_one_takes_one_datagram_at_a_time_in_order(make):
+    rx = make(LO, 0)
+    tx = make(LO, 0, remotes=[(LO, rx.local_addr[1])])
+    assert rx.recv_one() is None and rx.rx_datagrams == 0
+    for i in range(3):
+        tx.send(b"d%d" % i)
+    assert rx.readable(1.0) is True
+    got = [rx.recv_one() for _ in range(4)]
+    assert [g[0] for g in got[:3]] == [b"d0", b"d1", b"d2"] and got[3] is None
+    assert all(g[1] == tx.local_addr for g in got[:3]) and rx.rx_datagrams == 3
+    assert rx.peers == [tx.local_addr]  # learned like recv_all's
+
+
+def test_readable_times_out_wakes_on_data_and_refuses_a_closed_endpoint(make):
+    rx = make(LO, 0)
+    tx = make(LO, 0, remotes=[(LO, rx.local_addr[1])])
+    t0 = time.monotonic()
+    assert rx.readable(0.05) is False and time.monotonic() - t0 >= 0.045
+    assert rx.readable(0.0) is False
+    th = threading.Timer(0.02, tx.send, args=(b"later",))
+    th.start()
+    try:
+        assert rx.readable(2.0) is True
+    finally:
+        th.join()
+    assert rx.recv_one()[0] == b"later"
+    rx.close()
+    with pytest.raises(ValueError):
+        rx.readable(0.0)
+
+
+def test_recv_one_swallows_a_refusal_like_recv_all(make):
+    ep = make(LO, 0)
+    ep.sock.connect((LO, dead_port()))
+    ep.sock.send(b"x")
+    time.sleep(0.02)
+    assert ep.readable(0.0) is True  # the pending error makes the socket readable ...
+    assert ep.recv_one() is None and ep.errors["refused"] == 1  # ... and the receive counts it
+
+
 def test_large_datagram_not_truncated_and_codec_counts_oversized(make):
     rx = make(LO, 0)
     tx = make(LO, 0, remotes=[(LO, rx.local_addr[1])])

@@ -94,6 +94,7 @@ HEARTBEAT_PERIOD_S = 1.0
 HOUSEKEEPING_PERIOD_S = 0.01  # heartbeat due / peer loss / rate meter checks
 REJECT_LOG_PERIOD_S = 1.0
 _MAX_WAIT_S = 0.05  # longest single sleep: bounds the reaction to SIGTERM
+_MAX_DRAIN = 16 * 64  # datagrams handled per wake-up at most (_drain: 16 batches of 64)
 
 _HB_ID = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
 _PX4 = mavlink2.MAV_AUTOPILOT_PX4
@@ -260,25 +261,61 @@ class PlantServer:
                 return
             batch = None
 
-    def _wait_and_drain(self, timeout: float, spin: float) -> None:
-        """Busy-poll the socket for up to ``spin`` s (receiving directly: no extra readiness syscall), then
-        sleep in select() for the rest of ``timeout``; handle whatever arrives."""
-        clock = self.clock
+    def _wait_for_answer(self, timeout: float, spin: float) -> None:
+        """Lockstep: busy-poll the socket for up to ``spin`` s, then sleep in select() for the rest of
+        ``timeout``; handle what arrives, one datagram at a time, until the pending state has its answer.
+
+        Each poll is a plain receive (no readiness check before it), and a wake-up from select() goes straight to
+        the receive (no MSG_PEEK, no clock reads): the answer costs one recvfrom. Datagrams behind the answer stay
+        queued for the next wait (they are handled in the same order, one step later: a second answer to this
+        state is stale then as it would be now, since the next state is not out yet)."""
+        recv_one = self.ep.recv_one
         if spin > 0.0:
-            recv_all = self.ep.recv_all
+            clock = self.clock
             start = clock()
-            end = start + min(spin, timeout)
+            end = start + (spin if spin < timeout else timeout)
             while True:
-                batch = recv_all(64)
-                if batch:
-                    self._drain(clock(), batch)
+                got = recv_one()
+                if got is not None:
+                    self._handle_until_answered(got, clock())
                     return
                 now = clock()
                 if now >= end:
                     break
             timeout -= now - start
-        if timeout > 0.0 and self.ep.wait_readable(min(timeout, _MAX_WAIT_S)):
-            self._drain(clock())
+        if timeout > 0.0 and self.ep.readable(timeout if timeout < _MAX_WAIT_S else _MAX_WAIT_S):
+            try:
+                got = recv_one()
+            except OSError as e:  # a closed socket: as _drain
+                self.internal_errors += 1
+                self._log_rate_limited(self.clock(), f"receive failed: {e}")
+                return
+            if got is not None:
+                self._handle_until_answered(got, self.clock())
+
+    def _handle_until_answered(self, got: tuple, now: float) -> None:
+        """Handle datagram ``got`` and those waiting behind it until the lockstep state has its answer (bounded
+        as _drain: a flood cannot starve the loop); nothing raises out of here."""
+        m = self.machine
+        recv_one = self.ep.recv_one
+        on_datagram = self._on_datagram
+        for _ in range(_MAX_DRAIN):
+            data, addr = got
+            try:
+                on_datagram(data, addr, now)
+            except Exception as e:  # noqa: BLE001 - a daemon never dies of its input
+                self.internal_errors += 1
+                self._log_rate_limited(now, f"internal error on a datagram from {format_addr(addr)}: {e!r}")
+            if m.answered:
+                return
+            try:
+                got = recv_one()
+            except OSError as e:
+                self.internal_errors += 1
+                self._log_rate_limited(now, f"receive failed: {e}")
+                return
+            if got is None:
+                return
 
     def _on_datagram(self, data: bytes, addr: tuple, now: float) -> None:
         peer = self.peer
@@ -400,16 +437,18 @@ class PlantServer:
         s = self._meas
         if s is None:
             s = self._meas = self.plant.measured_state()
+        p, v, q, w = s  # RigidBodyState: position, velocity, attitude, body_rates
+        t_usec = self.machine.k * self.period_us if self.lockstep else self.k * self.period_us  # = self.t_usec
         try:
-            frame = encode_odometry(
-                self._seq, self.sysid, self.compid, self.t_usec, s.position, s.attitude, s.velocity, s.body_rates
-            )
+            frame = encode_odometry(self._seq, self.sysid, self.compid, t_usec, p, q, v, w)
         except (ValueError, OverflowError, struct.error) as e:
             self.encode_errors += 1
-            self._log_rate_limited(self.clock(), f"cannot encode state at t={self.t_usec * 1e-6:.3f} s: {e}")
+            self._log_rate_limited(self.clock(), f"cannot encode state at t={t_usec * 1e-6:.3f} s: {e}")
             return False
         self._seq = (self._seq + 1) & 0xFF
-        self._send(frame)
+        addr = self.peer.addr
+        if addr is not None:
+            self.ep.send_to(frame, addr)
         self.states_sent += 1
         return True
 
@@ -445,10 +484,7 @@ class PlantServer:
                 f"({J[0][0]:g}, {J[1][1]:g}, {J[2][2]:g}) kg m^2"
             )
         try:
-            self.telemetry.publish_step(
-                self.t_usec, plant.state, plant.mass, plant.inertia, plant.wind_force, self.steps,
-                self.machine.stalls, self.meter.value,
-            )
+            self.telemetry.publish_step(t0_usec + self.period_us, plant, self.steps, self.machine.stalls, self.meter)
         except Exception as e:  # noqa: BLE001 - telemetry never takes the plant down
             self.telemetry_errors += 1
             self._log_rate_limited(
@@ -498,6 +534,7 @@ class PlantServer:
         spin = self.spin_s
         answer_spin = self.answer_spin_s
         pacer = self.pacer
+        paced = pacer.speed_factor != 0.0  # unpaced: Pacer.delay is always 0
         need_send = True
         while not should_stop():
             now = clock()
@@ -507,7 +544,7 @@ class PlantServer:
                 self._wait_unlocked()
                 continue
             if need_send:
-                delay = pacer.delay(m.t_s, now)
+                delay = pacer.delay(m.t_s, now) if paced else 0.0
                 if delay > 0.0:
                     if delay > spin:
                         self.sleep(min(delay - spin, _MAX_WAIT_S))
@@ -531,7 +568,7 @@ class PlantServer:
             if timeout > 0.0:
                 # spin only right after a send: that is when the answer comes (~50 us of fcu compute)
                 since = now - m.sent_at if m.sent_at is not None else answer_spin
-                self._wait_and_drain(timeout, answer_spin - since if since < answer_spin else 0.0)
+                self._wait_for_answer(timeout, answer_spin - since if since < answer_spin else 0.0)
             if m.answered:
                 (controls, armed), stalled_for = m.advance()
                 if stalled_for is not None:

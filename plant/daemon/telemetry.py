@@ -23,10 +23,40 @@ from __future__ import annotations
 import threading
 from typing import Any, Callable
 
-__all__ = ["NullTelemetry", "ZenohTelemetry", "make_telemetry", "SLOW_PERIOD_US"]
+__all__ = ["NullTelemetry", "ZenohTelemetry", "make_telemetry", "truth_encoder", "SLOW_PERIOD_US"]
 
 SLOW_PERIOD_US = 100_000  # inertia / wind / sim status: 10 Hz of simulated time
 _ZERO3 = (0.0, 0.0, 0.0)
+
+
+def truth_encoder(mt: Any) -> Callable[[int, Any], bytes]:
+    """``encode(t_usec, state)``: the plant/truth sample of a RigidBodyState, byte for byte what the generic encoder
+    gives for ``mt.encoder(t, t, POSE_FRAME_NED, position, attitude, VELOCITY_FRAME_NED, velocity, body_rates,
+    0, 0, 0, 0, 0)`` (variances 0: it is the truth; reset_counter and quality 0), for less: the constant tail
+    (nine variances, reset_counter, quality) is packed once, and only the 17 values that change are packed per
+    step. ``mt``: the VehicleOdometry MsgType; if its layout is not the one this expects (the .msg changed), the
+    generic encoder is used instead. tests/test_plant_hot_path.py compares the two."""
+    import struct
+
+    from geoadapt.telemetry.cdr import CDR_LE_HEADER
+
+    generic = mt.encoder
+
+    def encode_generic(t_usec: int, state: Any) -> bytes:
+        p, v, q, w = state
+        return generic(t_usec, t_usec, 1, p, q, 1, v, w, _ZERO3, _ZERO3, _ZERO3, 0, 0)
+
+    head = struct.Struct("<QQB3x3f4fB3x3f3f")  # timestamp .. angular_velocity
+    if not (mt.layout.fmt == head.format + "3f3f3fBb" and mt.layout.offsets.get("position_variance") == head.size):
+        return encode_generic
+    tail = encode_generic(0, ((0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3))[len(CDR_LE_HEADER) + head.size:]
+    pack = head.pack
+
+    def encode(t_usec: int, state: Any) -> bytes:
+        (x, y, z), (vx, vy, vz), (qw, qx, qy, qz), (p, q, r) = state
+        return CDR_LE_HEADER + pack(t_usec, t_usec, 1, x, y, z, qw, qx, qy, qz, 1, vx, vy, vz, p, q, r) + tail
+
+    return encode
 
 
 class NullTelemetry:
@@ -35,8 +65,7 @@ class NullTelemetry:
     enabled = False
     reason = "disabled"
 
-    def publish_step(self, t_usec: int, truth: Any, mass: float, inertia: Any, wind: Any, steps: int,
-                     stalls: int, real_time_factor: float) -> None:
+    def publish_step(self, t_usec: int, plant: Any, steps: int, stalls: int, meter: Any) -> None:
         pass
 
     @property
@@ -72,7 +101,7 @@ class ZenohTelemetry:
         self.endpoint = telemetry_endpoint(instance, port_base, host)
         self._host, self._port_base = host, port_base
         self.prefix = daemon_prefix(instance, "plant")
-        self._enc_truth = TOPIC_TYPES["plant/truth"].encoder
+        self._enc_truth_state = truth_encoder(TOPIC_TYPES["plant/truth"])
         self._enc_inertia = TOPIC_TYPES["plant/inertia"].encoder
         self._enc_wind = TOPIC_TYPES["plant/wind"].encoder
         self._enc_sim = TOPIC_TYPES["plant/sim"].encoder
@@ -86,6 +115,7 @@ class ZenohTelemetry:
         self._final = (0, 0)  # (published, dropped) at close
         self.error: str = ""
         self._next_slow = 0
+        self._last_params: Any = None
         self._last_mass: float | None = None
         self._last_inertia: Any = None
         self._thread = threading.Thread(target=self._open, name="plant telemetry open", daemon=True)
@@ -130,24 +160,34 @@ class ZenohTelemetry:
         return f"zenoh client -> {self.endpoint}, keys {self.prefix}/{{truth,inertia,wind,sim}}"
 
     # ---- hot path -------------------------------------------------------------------------------------
-    def publish_step(self, t_usec: int, truth: Any, mass: float, inertia: Any, wind: Any, steps: int,
-                     stalls: int, real_time_factor: float) -> None:
-        """Queue this step's samples (truth: a RigidBodyState; inertia 3x3 body FRD; wind world NED, N)."""
+    def publish_step(self, t_usec: int, plant: Any, steps: int, stalls: int, meter: Any) -> None:
+        """Queue this step's samples: ``t_usec`` the simulated time after the step; ``plant`` a plant.core.Plant
+        (``state`` truth, ``params`` mass and inertia 3x3 body FRD, ``wind_force`` world NED, N); ``meter`` the
+        RateMeter (``value``: real-time factor). The slow topics' values are read only when they are due."""
         pub = self._pub
         if pub is None:
             return
-        publish = pub.publish
-        p, v, q, w = truth
-        publish("truth", self._enc_truth(t_usec, t_usec, 1, p, q, 1, v, w, _ZERO3, _ZERO3, _ZERO3, 0, 0))
-        changed = mass != self._last_mass or inertia != self._last_inertia
-        if changed or t_usec >= self._next_slow:
-            self._next_slow = t_usec + SLOW_PERIOD_US
-            if changed:
-                self._last_mass, self._last_inertia = mass, inertia
-            j = (inertia[0][0], inertia[1][1], inertia[2][2], inertia[0][1], inertia[0][2], inertia[1][2])
-            publish("inertia", self._enc_inertia(t_usec, mass, j))
-            publish("wind", self._enc_wind(t_usec, wind))
-            publish("sim", self._enc_sim(t_usec, steps, stalls, real_time_factor, pub.dropped))
+        truth = self._enc_truth_state(t_usec, plant.state)
+        params = plant.params  # immutable: a payload event installs a new one (plant.core.plant)
+        changed = False
+        if params is not self._last_params:  # only then can mass or inertia differ from the last published
+            self._last_params = params
+            changed = params.mass != self._last_mass or params.inertia != self._last_inertia
+        if not changed and t_usec < self._next_slow:
+            pub.publish("truth", truth)
+            return
+        self._next_slow = t_usec + SLOW_PERIOD_US
+        mass, inertia = params.mass, params.inertia
+        if changed:
+            self._last_mass, self._last_inertia = mass, inertia
+        j = (inertia[0][0], inertia[1][1], inertia[2][2], inertia[0][1], inertia[0][2], inertia[1][2])
+        # one burst; the sim sample reports the drops counted once the three before it are queued
+        pub.publish_many([
+            ("truth", truth),
+            ("inertia", self._enc_inertia(t_usec, mass, j)),
+            ("wind", self._enc_wind(t_usec, plant.wind_force)),
+            ("sim", self._enc_sim(t_usec, steps, stalls, meter.value, pub.dropped_after(3))),
+        ])
 
     @property
     def dropped(self) -> int:
