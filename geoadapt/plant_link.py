@@ -41,6 +41,15 @@ import struct
 
 from geoadapt.mavlink_codec import crc16_mcrf4xx, mavlink2
 
+try:  # the CRC's C function itself, for the 500 Hz decode (crc16_mcrf4xx wraps it)
+    from fastcrc.crc16 import mcrf4xx as _crc_raw
+except ImportError:  # pragma: no cover - as geoadapt.mavlink_codec's fallback
+    def _crc_raw(data, crc: int) -> int:
+        c = mavlink2.x25crc(b"")
+        c.crc = crc
+        c.accumulate(bytes(data))
+        return c.crc
+
 __all__ = [
     "MSG_ID_ODOMETRY",
     "MSG_ID_HIL_ACTUATOR_CONTROLS",
@@ -88,6 +97,10 @@ _ODOM_TAILS = tuple(
     for r in range(256)
 )
 
+_ODOM_HDR_HEAD = struct.Struct("<BBBBBBHBQ13f")  # _HDR9 then _ODOM_HEAD, for encode_odometry
+_ODOM_COV_TAILS = tuple(_ODOM_COV_NAN + tail for tail in _ODOM_TAILS)
+assert _ODOM_HDR_HEAD.size == _HDR9.size + _ODOM_HEAD.size
+
 # HIL_ACTUATOR_CONTROLS payload (wire order "<QQ16fB"): time_usec, flags, controls[16], mode: 81 B
 _ACT_LEN = _ACT_CLS.unpacker.size
 _ACT = struct.Struct("<QQ16fB")
@@ -95,6 +108,9 @@ _ACT_ZERO12 = (0.0,) * 12
 
 assert _ODOM_LEN == 233 and _ODOM_HEAD.size + 168 + _ODOM_TAIL.size == 233
 assert _ACT_LEN == 81 == _ACT.size
+_ACT_FRAME_LEN = 12 + _ACT_LEN  # magic, 9-byte header, payload, CRC
+_ACT_HEAD3 = bytes((0xFD, _ACT_LEN, 0))  # magic, full payload length, incompat_flags 0 (unsigned)
+_ACT_MSGID3 = bytes((MSG_ID_HIL_ACTUATOR_CONTROLS, 0, 0))
 
 _isfinite = math.isfinite
 
@@ -152,14 +168,11 @@ def encode_odometry(
     # a sum of float32-range values is finite iff every term is (no overflow in double)
     if not _isfinite(x + y + z + qw + qx + qy + qz + vx + vy + vz + p + qq + r):
         raise ValueError("encode_odometry: non-finite value in pos/q/vel/rates")
-    payload = (
-        _ODOM_HEAD.pack(t_usec, x, y, z, qw, qx, qy, qz, vx, vy, vz, p, qq, r)
-        + _ODOM_COV_NAN
-        + _ODOM_TAILS[reset_counter]
-    )
-    # the tail always ends in quality=100, so no trailing-zero truncation can apply
-    h9 = _HDR9.pack(_ODOM_LEN, 0, 0, seq & 0xFF, sysid, compid, MSG_ID_ODOMETRY, 0)
-    body = h9 + payload
+    # header and the state in one pack, the constant covariances and tail appended (the plant sends this at
+    # 500 Hz); the tail always ends in quality=100, so no trailing-zero truncation can apply
+    body = _ODOM_HDR_HEAD.pack(
+        _ODOM_LEN, 0, 0, seq & 0xFF, sysid, compid, MSG_ID_ODOMETRY, 0, t_usec, x, y, z, qw, qx, qy, qz, vx, vy, vz, p, qq, r
+    ) + _ODOM_COV_TAILS[reset_counter]
     return b"\xfd" + body + _CRC.pack(crc16_mcrf4xx(body, _ODOM_EXTRA))
 
 
@@ -213,10 +226,16 @@ def decode_actuators(buf):
     not exactly one valid unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frame with all 16 controls finite.
     ``armed`` is the SAFETY_ARMED bit of ``mode``; ``lockstep`` is bit 0 of ``flags``.
     """
-    got = _payload(buf, MSG_ID_HIL_ACTUATOR_CONTROLS, 0, _ACT_EXTRA, _ACT_LEN)
-    if got is None:
-        return None
-    vals = _ACT.unpack_from(*got)
+    if len(buf) == _ACT_FRAME_LEN and buf[:3] == _ACT_HEAD3 and buf[7:10] == _ACT_MSGID3:
+        # the frame the fcu sends at every step (full length, unsigned): the checks of _payload, inline
+        if _crc_raw(_ACT_EXTRA, _crc_raw(buf[1:_ACT_FRAME_LEN - 2], 0xFFFF)) != _CRC.unpack_from(buf, _ACT_FRAME_LEN - 2)[0]:
+            return None
+        vals = _ACT.unpack_from(buf, 10)
+    else:
+        got = _payload(buf, MSG_ID_HIL_ACTUATOR_CONTROLS, 0, _ACT_EXTRA, _ACT_LEN)
+        if got is None:
+            return None
+        vals = _ACT.unpack_from(*got)
     if not _isfinite(sum(vals[2:18])):
         return None
     return (
