@@ -8,7 +8,8 @@ sleeping and being woken (that is the wait policy's, see benchmarks/bench_lockst
 
 Run:  .venv/bin/python benchmarks/bench_plant_step.py --steps 20000 --instance 40 [--telemetry] [--set key=value]
 Prints one JSON line: steps, whole-step cost (median / p99 / mean µs), its thread CPU per step (time.thread_time over
-the whole run, the fake fcu's part taken out), and per phase median / p99 / mean µs:
+the whole run, the fake fcu's part taken out), the CPU per step of the process's other threads (with ``--telemetry``:
+the publisher's drain thread and zenoh's; ~0 without), and per phase median / p99 / mean µs:
 
 - ``wait``: readiness checks before a receive (``UdpEndpoint.wait_readable``: select(), clock reads and a MSG_PEEK;
   or ``UdpEndpoint.readable``: one select());
@@ -22,6 +23,7 @@ the whole run, the fake fcu's part taken out), and per phase median / p99 / mean
   is a client of a router opened in this process, with no subscriber);
 - ``other``: the rest: the loop, the lockstep machine, housekeeping, the clock reads, and the phase timers.
 
+``--no-phases`` times the whole step only (the phase timers themselves cost ~0.5 µs each, counted in ``other``).
 Phases are timed with ``time.perf_counter_ns`` (a vDSO read, ~0.1 µs) rather than ``time.thread_time`` (a system
 call, 1-6 µs on this VM, which would weigh on the small phases): in a loop that never blocks, wall time is CPU time
 except when the thread is preempted, which the median ignores. The mean thread CPU per step is the cross-check.
@@ -48,6 +50,7 @@ def main() -> int:
     ap.add_argument("--instance", type=int, default=40)
     ap.add_argument("--set", action="append", default=[], help="extra config override")
     ap.add_argument("--telemetry", action="store_true", help="publish telemetry through a router in this process")
+    ap.add_argument("--no-phases", action="store_true", help="time the whole step only (no phase timers)")
     args = ap.parse_args()
 
     import socket
@@ -124,15 +127,16 @@ def main() -> int:
                     after(*a)
         setattr(obj, attr, wrapper)
 
-    for name, phase in (("wait_readable", "wait"), ("readable", "wait"), ("recv_all", "receive"),
-                        ("recv_one", "receive")):
-        if hasattr(ep, name):  # the names before and after issue 14's changes
-            timed(ep, name, phase)
-    timed(server, "_on_datagram", "decode")
-    timed(plant, "step", "physics")
     timed(ep, "send_to", "send", after=lambda frame, addr: fake_fcu(frame))
-    timed(server, "_send_state", "encode")  # includes send: taken out below
-    timed(server.telemetry, "publish_step", "telemetry")
+    if not args.no_phases:
+        for name, phase in (("wait_readable", "wait"), ("readable", "wait"), ("recv_all", "receive"),
+                            ("recv_one", "receive")):
+            if hasattr(ep, name):  # the names before and after issue 14's changes
+                timed(ep, name, phase)
+        timed(server, "_on_datagram", "decode")
+        timed(plant, "step", "physics")
+        timed(server, "_send_state", "encode")  # includes send: taken out below
+        timed(server.telemetry, "publish_step", "telemetry")
 
     n_warm = args.steps // 10
     total = n_warm + args.steps
@@ -146,7 +150,7 @@ def main() -> int:
         k = state["k"] = state["k"] + 1
         t = clock()
         if k == n_warm:
-            state["cpu0"], state["xcpu0"] = cpu(), excluded_cpu[0]
+            state["cpu0"], state["xcpu0"], state["pcpu0"] = cpu(), excluded_cpu[0], time.process_time()
         if k > n_warm:
             whole = t - state["t0"] - (excluded[0] - state["x0"])
             enc = now_ns["encode"] - now_ns["send"]
@@ -163,7 +167,9 @@ def main() -> int:
     t_wall = time.monotonic()
     try:
         server.run(lambda: state["k"] >= total)
-        cpu_total = cpu() - state["cpu0"] - (excluded_cpu[0] - state["xcpu0"])
+        thread_cpu = cpu() - state["cpu0"]
+        cpu_total = thread_cpu - (excluded_cpu[0] - state["xcpu0"])
+        others_cpu = time.process_time() - state["pcpu0"] - thread_cpu  # the telemetry drain and zenoh threads
     finally:
         if telemetry is not None:
             telemetry.close()
@@ -184,7 +190,8 @@ def main() -> int:
     err = max(abs(a - b) for a, b in zip(plant.state.position, ref.sample(server.t_usec * 1e-6).x))
     out = {"steps": len(per_step["step"]), "telemetry": bool(args.telemetry), "step": summary(per_step["step"]),
            "thread_cpu_us_per_step": round(cpu_total / len(per_step["step"]) * 1e6, 1),
-           "phases": {name: summary(per_step[name]) for name in PHASES},
+           "other_threads_cpu_us_per_step": round(others_cpu / len(per_step["step"]) * 1e6, 1),
+           "phases": {} if args.no_phases else {name: summary(per_step[name]) for name in PHASES},
            "telemetry_published": st["telemetry_published"], "wall_s": round(wall, 2),
            "final_position_error_m": round(err, 4), "load": os.getloadavg()[0]}
     print(json.dumps(out))
