@@ -44,11 +44,13 @@ from geoadapt.mavlink_codec import crc16_mcrf4xx, mavlink2
 try:  # the CRC's C function itself, for the 500 Hz decode (crc16_mcrf4xx wraps it)
     from fastcrc.crc16 import mcrf4xx as _crc_raw
 except ImportError:  # pragma: no cover - as geoadapt.mavlink_codec's fallback
-    def _crc_raw(data, crc: int) -> int:
+    def _crc_fallback(data, initial: int | None = None) -> int:
         c = mavlink2.x25crc(b"")
-        c.crc = crc
+        c.crc = 0xFFFF if initial is None else initial
         c.accumulate(bytes(data))
         return c.crc
+
+    _crc_raw = _crc_fallback
 
 __all__ = [
     "MSG_ID_ODOMETRY",
