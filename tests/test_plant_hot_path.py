@@ -14,6 +14,7 @@ Frames: NED/FRD, SI, quaternions w-x-y-z (body FRD -> NED).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import struct
@@ -120,10 +121,10 @@ def pymavlink_odometry(seq: int, sysid: int, t_usec: int, s) -> bytes:
         t_usec, 1, 1, *s.position, list(s.attitude), *s.velocity, *s.body_rates, [NAN] * 21, [NAN] * 21, 0, 6, 100))
 
 
-@pytest.fixture(scope="module", params=[0.0003, 0.0], ids=["spin", "select"])
-def run(request):
-    """One in-process lockstep run of N_STEPS steps: (cfg, instance, fake fcu, telemetry samples, stats), with the
-    default spin (the answer is taken by a poll) and without (by a select() wake-up)."""
+@contextlib.contextmanager
+def flight(spin_s: float, topics: tuple | None = ("truth", "inertia", "wind", "sim"), n_steps: int = N_STEPS):
+    """One in-process lockstep run of ``n_steps`` steps with a subscriber of plant/<topic> for each of ``topics``
+    (None: no subscriber at all). Yields (cfg, instance, fake fcu, telemetry samples, stats)."""
     import zenoh
 
     from geoadapt.telemetry.publisher import TelemetrySubscriber
@@ -138,34 +139,40 @@ def run(request):
         "plant.noise.velocity_std=0.02", "plant.noise.attitude_std=0.003", "plant.noise.rate_std=0.01",
         "plant.wind.force=[0.5, -0.25, 0.125]",
         "plant.payload_events=[{t_s = 0.3, mass_scale = 1.25, inertia_scale = 1.5}]",
-        f"plant.spin_s={request.param}", "plant.lockstep_spin=on",  # spin even on a 2-core machine
+        f"plant.spin_s={spin_s}", "plant.lockstep_spin=on",  # spin even on a 2-core machine
     ], variant="adaptive")
     zbase = cfg["link.zenoh_port_base"]
     router = zenoh.open(daemon_config(instance, "fcu", zbase))  # stands in for the fcu's router
-    sub = telemetry = None
+    subs: list = []
+    telemetry = None
     try:
-        sub = TelemetrySubscriber(router, f"geoadapt/{instance}/plant/**")
+        for t in topics or ():
+            subs.append(TelemetrySubscriber(router, f"geoadapt/{instance}/plant/{t}"))
         telemetry = make_telemetry(True, instance, LO, zbase)
         deadline = time.monotonic() + 20.0
-        while not telemetry.ready and time.monotonic() < deadline:
+        # open, and the subscribers matched (zenoh's matching status reaches the plant's client session)
+        while time.monotonic() < deadline and not (
+                telemetry.ready and all(telemetry._pub.wants(t) for t in topics or ())):
             time.sleep(0.02)
         assert telemetry.ready, "the plant's telemetry session did not open"
         plant = Plant.from_config(cfg)
         plant.clamped = True  # as plant/daemon/main.py
         server = PlantServer(cfg, instance, ep, plant, fcu_addr=fcu.addr, telemetry=telemetry, log=lambda s: None)
         fcu.start()
-        server.run(lambda: server.steps >= N_STEPS)
+        server.run(lambda: server.steps >= n_steps)
         telemetry.close()  # flushes every queued sample
         telemetry = None
-        deadline = time.monotonic() + 5.0
         samples: list = []
+        deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
-            samples += sub.drain()
-            if sum(k.endswith("/truth") for k, _, _ in samples) >= N_STEPS:
+            for sub in subs:
+                samples += sub.drain()
+            if topics is None or "truth" not in topics or sum(k.endswith("/truth") for k, _, _ in samples) >= n_steps:
                 break
             time.sleep(0.02)
-        time.sleep(0.1)
-        samples += sub.drain()
+        time.sleep(0.2)
+        for sub in subs:
+            samples += sub.drain()
         fcu.close()
         assert fcu.error is None, fcu.error
         yield cfg, instance, fcu, samples, server.stats()
@@ -173,10 +180,17 @@ def run(request):
         fcu.close()
         if telemetry is not None:
             telemetry.close()
-        if sub is not None:
+        for sub in subs:
             sub.close()
         router.close()
         ep.close()
+
+
+@pytest.fixture(scope="module", params=[0.0003, 0.0], ids=["spin", "select"])
+def run(request):
+    """The full run, answered in the spin (a poll takes the answer) and through a select() wake-up."""
+    with flight(request.param) as got:
+        yield got
 
 
 def long_way(cfg):
@@ -290,3 +304,24 @@ def test_truth_encoder_falls_back_to_the_generic_encoder_for_another_layout():
 
     other = TOPIC_TYPES["plant/wind"]  # not VehicleOdometry's layout
     assert truth_encoder(other).__name__ == "encode_generic"
+
+
+def test_only_what_a_subscriber_matches_is_published():
+    """No subscriber: nothing is encoded or queued (zenoh would drop it at the publisher); a subscriber of
+    plant/sim alone gets every sim sample, at the instants of a full run, with the drop count of a full run."""
+    with flight(0.0, topics=None, n_steps=120) as (_, _, _, samples, stats):
+        assert samples == [] and stats["telemetry_published"] == 0 and stats["steps"] == 120
+    with flight(0.0, topics=("sim",), n_steps=250) as (cfg, instance, _, samples, stats):
+        keys = {k for k, _, _ in samples}
+        assert keys == {f"geoadapt/{instance}/plant/sim"}
+        sims = [TOPIC_TYPES["plant/sim"].decode(p) for _, p, _ in samples]
+        ref = long_way(cfg)
+        want, next_slow, last = [], 0, None
+        for k in range(250):
+            t, m, J = (k + 1) * PERIOD_US, ref[k][2], ref[k][3]
+            if (m, J) != last or t >= next_slow:
+                want.append(t)
+                next_slow, last = t + SLOW_PERIOD_US, (m, J)
+        assert [s["timestamp"] for s in sims] == want and len(want) >= 3
+        assert [s["steps"] for s in sims] == [t // PERIOD_US for t in want]
+        assert all(s["telemetry_dropped"] == 0 for s in sims) and stats["telemetry_published"] == len(sims)

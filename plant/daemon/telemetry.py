@@ -161,33 +161,41 @@ class ZenohTelemetry:
 
     # ---- hot path -------------------------------------------------------------------------------------
     def publish_step(self, t_usec: int, plant: Any, steps: int, stalls: int, meter: Any) -> None:
-        """Queue this step's samples: ``t_usec`` the simulated time after the step; ``plant`` a plant.core.Plant
-        (``state`` truth, ``params`` mass and inertia 3x3 body FRD, ``wind_force`` world NED, N); ``meter`` the
-        RateMeter (``value``: real-time factor). The slow topics' values are read only when they are due."""
+        """Queue this step's samples that a subscriber matches (TelemetryPublisher.wants: a sample nobody would
+        receive is not encoded; zenoh dropped it at the publisher anyway). ``t_usec`` the simulated time after the
+        step; ``plant`` a plant.core.Plant (``state`` truth, ``params`` mass and inertia 3x3 body FRD,
+        ``wind_force`` world NED, N); ``meter`` the RateMeter (``value``: real-time factor). The slow topics run on
+        their schedule whether or not anyone listens (so a subscriber sees the same instants either way), and
+        their values are read only when they are due."""
         pub = self._pub
         if pub is None:
             return
-        truth = self._enc_truth_state(t_usec, plant.state)
+        want = pub.wanted.get  # topic -> bool, kept by zenoh matching listeners; absent: True
         params = plant.params  # immutable: a payload event installs a new one (plant.core.plant)
         changed = False
         if params is not self._last_params:  # only then can mass or inertia differ from the last published
             self._last_params = params
             changed = params.mass != self._last_mass or params.inertia != self._last_inertia
         if not changed and t_usec < self._next_slow:
-            pub.publish("truth", truth)
+            if want("truth", True):
+                pub.publish("truth", self._enc_truth_state(t_usec, plant.state))
             return
         self._next_slow = t_usec + SLOW_PERIOD_US
         mass, inertia = params.mass, params.inertia
         if changed:
             self._last_mass, self._last_inertia = mass, inertia
-        j = (inertia[0][0], inertia[1][1], inertia[2][2], inertia[0][1], inertia[0][2], inertia[1][2])
-        # one burst; the sim sample reports the drops counted once the three before it are queued
-        pub.publish_many([
-            ("truth", truth),
-            ("inertia", self._enc_inertia(t_usec, mass, j)),
-            ("wind", self._enc_wind(t_usec, plant.wind_force)),
-            ("sim", self._enc_sim(t_usec, steps, stalls, meter.value, pub.dropped_after(3))),
-        ])
+        items = []
+        if want("truth", True):
+            items.append(("truth", self._enc_truth_state(t_usec, plant.state)))
+        if want("inertia", True):
+            j = (inertia[0][0], inertia[1][1], inertia[2][2], inertia[0][1], inertia[0][2], inertia[1][2])
+            items.append(("inertia", self._enc_inertia(t_usec, mass, j)))
+        if want("wind", True):
+            items.append(("wind", self._enc_wind(t_usec, plant.wind_force)))
+        if want("sim", True):  # the drops counted once the samples before it are queued (as one by one)
+            items.append(("sim", self._enc_sim(t_usec, steps, stalls, meter.value, pub.dropped_after(len(items)))))
+        if items:
+            pub.publish_many(items)
 
     @property
     def dropped(self) -> int:
