@@ -277,9 +277,13 @@ def test_a_payload_picked_up_mid_mission_the_mass_estimate_follows():
     """The adaptive law keeps its figures during a mission, through the daemons: a looping 4-waypoint mission
     (DO_JUMP) from the ground, the plant's true mass grows by 25 % at t = 15 s (plant.payload_events); 15 s later
     m̂ (NAMED_VALUE_FLOAT m_hat, the fcu's estimate) is within 1 % of the plant's mass (plant/inertia), and the
-    mission was flying all along (MISSION_ITEM_REACHED before and after the change, Mission mode, no failsafe)."""
-    t_pay = 15.0
-    r = Rig([f"plant.payload_events=[{{t_s = {t_pay}, mass_scale = 1.25, inertia_scale = 1.2}}]"])
+    mission was flying all along (MISSION_ITEM_REACHED before and after the change, Mission mode, no failsafe).
+    The payload comes at a fixed vehicle time, and the mission upload takes wall time: at most 3x real time
+    (plant.speed_factor) the vehicle clock cannot run past the payload's time before the mission flies, however
+    fast the daemons step a vehicle standing on the ground."""
+    t_pay = 20.0
+    r = Rig([f"plant.payload_events=[{{t_s = {t_pay}, mass_scale = 1.25, inertia_scale = 1.2}}]",
+             "plant.speed_factor=3"])
     try:
         c, tgt = r.c, r.target()
         loop = [(5.0, 0.0, 3.0), (5.0, 5.0, 4.0), (0.0, 5.0, 3.0), (0.0, 0.0, 4.0)]
@@ -292,7 +296,7 @@ def test_a_payload_picked_up_mid_mission_the_mass_estimate_follows():
                                                           mav.MAV_MISSION_TYPE_MISSION))
         ack, _req = mc.upload(c.send, c.recv, items, mav.MAV_MISSION_TYPE_MISSION, tgt)
         assert ack is not None and ack.type == mav.MAV_MISSION_ACCEPTED
-        assert c.vehicle_time_s < 5.0  # the mission flies well before the payload comes
+        assert c.vehicle_time_s < t_pay / 2  # the mission flies well before the payload comes
         c.command(mav.MAV_CMD_MISSION_START, 0.0, 0.0)
         c.wait_mode("AUTO.MISSION")
         r.fly_until(lambda: c.vehicle_time_s >= t_pay + 15.0, t_pay + 20.0, "t_pay + 15 s")
