@@ -303,11 +303,11 @@ SCHEMA: tuple[Key, ...] = (
         "fcu peer of the plant link: auto = lock to the source of the first PX4 HEARTBEAT; host:port = send to "
         "that address from the start and accept nothing from elsewhere."),
     Key("plant.spin_s", FLOAT, 0.0003,
-        "Busy-poll window before sleeping while waiting for the fcu's command (lockstep, when plant.lockstep_spin "
-        "lets it spin) or a tick (free-running).",
+        "Busy-poll window, when plant.spin lets the plant spin: for the fcu's command after a send (lockstep), "
+        "or before each step's deadline (free-running).",
         "s", ge=0.0, le=0.01),
-    Key("plant.lockstep_spin", STR, "auto",
-        "Busy-poll for the fcu's command in lockstep: on, off, or auto = only with at least 4 usable CPUs (a "
+    Key("plant.spin", STR, "auto",
+        "Busy-poll (plant.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the fcu, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
     Key("plant.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry (plant/truth, inertia, wind, sim) every step."),
@@ -401,11 +401,11 @@ SCHEMA: tuple[Key, ...] = (
         "(else the initial estimate), initial = the initial estimate P̂(0), freeze = the estimate the trip found.",
         choices=("last_healthy", "initial", "freeze")),
     Key("fcu.spin_s", FLOAT, 0.0003,
-        "Busy-poll window before sleeping while waiting for a state (lockstep, when fcu.lockstep_spin lets it "
-        "spin) or a tick (free-running).",
+        "Busy-poll window, when fcu.spin lets the fcu spin: for the plant's state (lockstep), or before each "
+        "tick's deadline (free-running).",
         "s", ge=0.0, le=0.01),
-    Key("fcu.lockstep_spin", STR, "auto",
-        "Busy-poll for the plant's state in lockstep: on, off, or auto = only with at least 4 usable CPUs (a "
+    Key("fcu.spin", STR, "auto",
+        "Busy-poll (fcu.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the plant, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
     Key("fcu.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry every control tick."),

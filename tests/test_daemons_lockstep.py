@@ -17,7 +17,7 @@ from gcs_tools.flying.offboard_client import OffboardClient, offboard_url
 from gcs_tools.simulation.simulate import run_scenario
 from geoadapt.config import load_config
 from geoadapt.spin import describe as describe_spin
-from geoadapt.spin import lockstep_spin_s, usable_cpus
+from geoadapt.spin import spin_window_s, usable_cpus
 
 pytestmark = pytest.mark.integration
 
@@ -82,7 +82,7 @@ def test_daemon_logs_report_state_changes(adaptive_flight):
     # how the lockstep wait waits, as geoadapt/spin.py decides it for this machine (auto by default)
     cpus = usable_cpus()
     for which, log in (("fcu", fcu), ("plant", plant)):
-        said = describe_spin("auto", lockstep_spin_s("auto", 0.0003, cpus), cpus)
+        said = describe_spin("auto", spin_window_s("auto", 0.0003, cpus), cpus)
         assert said in log, (which, said)
     assert "armed at t=" in fcu and "mode OFFBOARD" in fcu
     assert "locked to fcu" in plant and "released launch clamp" in plant
@@ -131,9 +131,9 @@ def test_lockstep_runs_are_deterministic():
     """Same config, same commands: the trajectory after arming is the same to float precision, although
     the commands reach the vehicle at different vehicle times in the two runs (the client is asynchronous),
     and although the second run's daemons busy-poll for each other's answers where the first's may sleep
-    (fcu/plant.lockstep_spin: how they wait is not what they compute)."""
+    (fcu/plant.spin: how they wait is not what they compute)."""
     a = _takeoff_track()
-    b = _takeoff_track(["fcu.lockstep_spin=on", "plant.lockstep_spin=on"])
+    b = _takeoff_track(["fcu.spin=on", "plant.spin=on"])
     common = sorted(set(a) & set(b))
     assert len(common) > 3000  # every 2 ms step of 8 s, minus what either run missed
     assert min(a[t][2] for t in common) < -1.0  # it really climbed (NED z negative up)

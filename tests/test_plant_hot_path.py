@@ -139,7 +139,7 @@ def flight(spin_s: float, topics: tuple | None = ("truth", "inertia", "wind", "s
         "plant.noise.velocity_std=0.02", "plant.noise.attitude_std=0.003", "plant.noise.rate_std=0.01",
         "plant.wind.force=[0.5, -0.25, 0.125]",
         "plant.payload_events=[{t_s = 0.3, mass_scale = 1.25, inertia_scale = 1.5}]",
-        f"plant.spin_s={spin_s}", "plant.lockstep_spin=on",  # spin even on a 2-core machine
+        f"plant.spin_s={spin_s}", "plant.spin=on",  # spin even on a 2-core machine
     ], variant="adaptive")
     zbase = cfg["link.zenoh_port_base"]
     router = zenoh.open(daemon_config(instance, "fcu", zbase))  # stands in for the fcu's router

@@ -53,7 +53,7 @@ from fcu.core.controller import AdaptiveGeometricController, composite_gains_fro
 from fcu.core.safe_command import safe_motor_commands
 from geoadapt.config import ConfigError
 from geoadapt.spin import describe as describe_spin
-from geoadapt.spin import lockstep_spin_s, usable_cpus
+from geoadapt.spin import spin_window_s, usable_cpus
 
 from .gcs_port import GcsPort
 from .mission_manager import MissionManager
@@ -148,9 +148,9 @@ class FcuApp:
         self.descent_accel_g = cfg["fcu.state_lost.descent_accel_g"]
         self.descent_speed = cfg["fcu.state_lost.descent_speed"]
         self.allowed_sysids = frozenset(int(round(x)) for x in cfg["fcu.gcs.allowed_sysids"])
-        self.spin_s = cfg["fcu.spin_s"]  # free-running: the deadline's last stretch is spun out
-        self.spin_mode, self.cpus = cfg["fcu.lockstep_spin"], usable_cpus()
-        self.lockstep_spin_s = lockstep_spin_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
+        self.spin_s = cfg["fcu.spin_s"]
+        self.spin_mode, self.cpus = cfg["fcu.spin"], usable_cpus()
+        self.spin_window_s = spin_window_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
         self.sync = (SyncOffboard(cfg["fcu.offboard.sync_timeout_s"], cfg["fcu.offboard.sync_start_timeout_s"])
                      if cfg["fcu.offboard.synchronous"] and self.lockstep else None)
         self._sync_ignored = cfg["fcu.offboard.synchronous"] and not self.lockstep
@@ -265,8 +265,9 @@ class FcuApp:
         eps = ", ".join(f"{l.name} {l.ep.local_addr[0]}:{l.ep.local_addr[1]} -> "
                         + ",".join(f"{h}:{p}" for h, p in l.ep.remotes)
                         + (" (MAVLink 2 signing)" if l.codec.signing_enabled else "") for l in self.links)
-        mode = ("lockstep, " + describe_spin(self.spin_mode, self.lockstep_spin_s, self.cpus) if self.lockstep
-                else f"free-running at {self.rate_hz} Hz")
+        mode = ("lockstep, " + describe_spin(self.spin_mode, self.spin_window_s, self.cpus) if self.lockstep
+                else f"free-running at {self.rate_hz} Hz, "
+                + describe_spin(self.spin_mode, self.spin_window_s, self.cpus, what="deadline wait"))
         if self.sync is not None:
             mode += ", synchronous offboard"
         tel = self.telemetry.endpoint if self.telemetry else "off"
@@ -351,9 +352,9 @@ class FcuApp:
             self._wall_duties(wall)
             if self._pending is not None and self._step_pending(wall):
                 continue
-            # Busy-poll the sockets briefly where a core is free for it (fcu.lockstep_spin, geoadapt/spin.py),
+            # Busy-poll the sockets briefly where a core is free for it (fcu.spin, geoadapt/spin.py),
             # then sleep; a state held for the synchronous client waits on the GCS links instead.
-            r = self._spin(fds, self.lockstep_spin_s) if self._pending is None else None
+            r = self._spin(fds, self.spin_window_s) if self._pending is None else None
             if not r:
                 timeout = SAFE_RESEND_S if self.state_lost else SYNC_POLL_S if self._pending is not None else 0.05
                 try:  # wake up often enough for the safe command while the feed is lost
@@ -395,14 +396,17 @@ class FcuApp:
         except Exception:
             pass
         period = 1.0 / self.rate_hz
-        fds = self._fds()
+        # The sleep waits on the GCS links only: the plant's state is read at the tick (the newest one), and a
+        # state arriving mid-period left the plant's socket readable, so select() returned at once until the
+        # deadline: the loop spun ~half of every period (83 % of a core for one vehicle, docs/benchmarks.md).
+        fds = [link.fileno() for link in self.links]
         next_t = time.monotonic()
         last_wall = None
         while self.running:
             # sleep until just before the deadline, serving the GCS links meanwhile, then spin
             while True:
                 now = time.monotonic()
-                remaining = next_t - now - self.spin_s
+                remaining = next_t - now - self.spin_window_s  # the last stretch is spun out, if fcu.spin lets it
                 if remaining <= 0:
                     break
                 try:

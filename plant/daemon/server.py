@@ -50,13 +50,13 @@ lost): then it is that state's answer like any other. Time passing without the f
 free-running case below, where the safe command is what holds the vehicle up. With a configured
 ``plant.fcu_address`` the first state goes out at once and is re-sent that way until the fcu answers. After
 each send the plant busy-polls the socket for ``plant.spin_s`` (300 us; the answer usually comes within
-~50 us of fcu compute) when ``plant.lockstep_spin`` lets it (auto: with at least 4 usable CPUs, geoadapt/spin.py),
+~50 us of fcu compute) when ``plant.spin`` lets it (auto: with at least 4 usable CPUs, geoadapt/spin.py),
 then sleeps in select(). Speed factor ``plant.speed_factor``: 0 = as
 fast as possible; k > 0 = simulated time runs at k x wall time (the next state waits for the wall deadline
 origin + t / k; never when behind; more than 0.1 s behind re-bases the origin instead of sprinting).
 
 Free-running (``plant.lockstep = false``): from the moment a peer is known, one step per period on absolute
-monotonic deadlines (sleep in select, then spin the last ``plant.spin_s``), wall period =
+monotonic deadlines (sleep in select, then spin the last ``plant.spin_s`` if ``plant.spin`` lets it), wall period =
 period / speed_factor (speed_factor 0 = 1 here: real time); state sent every step; the newest command held
 (stamps are not checked: a state-loss safe command from the fcu is applied like any other);
 motors cut (zeros) when no command arrived for ``plant.command_timeout_s`` (logged once, and once when
@@ -80,7 +80,7 @@ from typing import Any, Callable
 from geoadapt.mavlink_codec import MavCodec, mavlink2
 from geoadapt.plant_link import MSG_ID_HIL_ACTUATOR_CONTROLS, decode_actuators, encode_odometry
 from geoadapt.spin import describe as describe_spin
-from geoadapt.spin import lockstep_spin_s, usable_cpus
+from geoadapt.spin import spin_window_s, usable_cpus
 from geoadapt.udp import UdpEndpoint
 
 from .lockstep import Lockstep, Pacer, RateMeter, period_us_for
@@ -142,9 +142,10 @@ class PlantServer:
         self.period_us = period_us_for(self.rate_hz)
         self.dt = self.period_us * 1e-6
         self.speed_factor = float(cfg["plant.speed_factor"])
-        self.spin_s = float(cfg["plant.spin_s"])  # free-running deadlines and the pacer's last stretch
-        self.spin_mode, self.cpus = cfg["plant.lockstep_spin"], usable_cpus()
-        self.answer_spin_s = lockstep_spin_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
+        self.spin_s = float(cfg["plant.spin_s"])
+        self.spin_mode, self.cpus = cfg["plant.spin"], usable_cpus()
+        # the busy-poll window of every wait: the fcu's answer, the pacer's and the free-running deadlines
+        self.spin_window_s = spin_window_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
         self.machine = Lockstep(self.period_us, float(cfg["plant.lockstep_timeout_s"]))
         self.pacer = Pacer(self.speed_factor)
         self.hold = CommandHold(float(cfg["plant.command_timeout_s"]))
@@ -189,6 +190,7 @@ class PlantServer:
     def describe(self) -> str:
         """The start-up line."""
         host, port = self.ep.local_addr[0], self.ep.local_addr[1]
+        wait = "lockstep wait" if self.lockstep else "deadline wait"
         fcu = format_addr(self.peer.addr) if self.peer.fixed else "first PX4 HEARTBEAT"
         speed = "as fast as possible" if self.speed_factor == 0.0 else f"{self.speed_factor:g}x real time"
         if not self.lockstep and self.speed_factor == 0.0:
@@ -196,7 +198,7 @@ class PlantServer:
         return (
             f"plant instance {self.instance}: plant link udp {format_addr((host, port))} (fcu: {fcu}), "
             f"sysid {self.sysid} compid {self.compid}, {self.mode_name}"
-            + (f" ({describe_spin(self.spin_mode, self.answer_spin_s, self.cpus)})" if self.lockstep else "")
+            + f" ({describe_spin(self.spin_mode, self.spin_window_s, self.cpus, what=wait)})"
             + f", speed {speed}, "
             f"rate {self.rate_hz} Hz (period {self.period_us} us), telemetry {self.telemetry.describe()}"
         )
@@ -531,8 +533,7 @@ class PlantServer:
     def _run_lockstep(self, should_stop: Callable[[], bool]) -> None:
         m = self.machine
         clock = self.clock
-        spin = self.spin_s
-        answer_spin = self.answer_spin_s
+        spin = answer_spin = self.spin_window_s
         pacer = self.pacer
         paced = pacer.speed_factor != 0.0  # unpaced: Pacer.delay is always 0
         need_send = True
@@ -593,7 +594,7 @@ class PlantServer:
     def _run_free(self, should_stop: Callable[[], bool]) -> None:
         ep = self.ep
         clock = self.clock
-        spin = self.spin_s
+        spin = self.spin_window_s
         wall_period = self.dt / (self.speed_factor if self.speed_factor > 0.0 else 1.0)
         max_late = max(0.1, 10.0 * wall_period)
         hold = self.hold
