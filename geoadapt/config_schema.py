@@ -310,6 +310,14 @@ SCHEMA: tuple[Key, ...] = (
         "Busy-poll (plant.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the fcu, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
+    Key("plant.realtime", STR, "auto",
+        "Scheduling of the plant's loop thread: auto = SCHED_FIFO at plant.realtime_priority when free-running, "
+        "where the system allows it (root or CAP_SYS_NICE), else fair scheduling, as PX4 on Linux; on = SCHED_FIFO, "
+        "also in lockstep, or fail at start; off = fair scheduling. A woken fair-scheduled loop can wait a slice "
+        "behind the fcu, the clients and the Zenoh threads (geoadapt/realtime.py).",
+        choices=("auto", "on", "off")),
+    Key("plant.realtime_priority", INT, 10,
+        "SCHED_FIFO priority of the plant's loop thread when plant.realtime applies it.", ge=1, le=98),
     Key("plant.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry (plant/truth, inertia, wind, sim) every step."),
     # ---- link (the instance number N is added to every port at run time)
     Key("link.host", STR, "127.0.0.1", "Address both daemons bind and send to (loopback by default)."),
@@ -408,6 +416,14 @@ SCHEMA: tuple[Key, ...] = (
         "Busy-poll (fcu.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the plant, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
+    Key("fcu.realtime", STR, "auto",
+        "Scheduling of the fcu's loop thread: auto = SCHED_FIFO at fcu.realtime_priority when free-running, "
+        "where the system allows it (root or CAP_SYS_NICE), else fair scheduling, as PX4 on Linux; on = SCHED_FIFO, "
+        "also in lockstep, or fail at start; off = fair scheduling. A woken fair-scheduled loop can wait a slice "
+        "behind the plant, the clients and the Zenoh threads (geoadapt/realtime.py).",
+        choices=("auto", "on", "off")),
+    Key("fcu.realtime_priority", INT, 10,
+        "SCHED_FIFO priority of the fcu's loop thread when fcu.realtime applies it.", ge=1, le=98),
     Key("fcu.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry every control tick."),
     Key("fcu.telemetry.connect", STR, None,
         "Other Zenoh routers the fcu's router also connects to, comma-separated proto/host:port (e.g. "

@@ -54,6 +54,7 @@ from fcu.core.safe_command import safe_motor_commands
 from geoadapt.config import ConfigError
 from geoadapt.spin import describe as describe_spin
 from geoadapt.spin import spin_window_s, usable_cpus
+from geoadapt.realtime import make_loop_realtime
 
 from .gcs_port import GcsPort
 from .mission_manager import MissionManager
@@ -151,6 +152,8 @@ class FcuApp:
         self.spin_s = cfg["fcu.spin_s"]
         self.spin_mode, self.cpus = cfg["fcu.spin"], usable_cpus()
         self.spin_window_s = spin_window_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
+        self.realtime_mode, self.realtime_priority = cfg["fcu.realtime"], cfg["fcu.realtime_priority"]
+        self.realtime = None  # geoadapt.realtime.Outcome, once run() has applied the policy
         self.sync = (SyncOffboard(cfg["fcu.offboard.sync_timeout_s"], cfg["fcu.offboard.sync_start_timeout_s"])
                      if cfg["fcu.offboard.synchronous"] and self.lockstep else None)
         self._sync_ignored = cfg["fcu.offboard.synchronous"] and not self.lockstep
@@ -251,6 +254,9 @@ class FcuApp:
 
     # ---- main loop -----------------------------------------------------------------------------------
     def run(self) -> None:
+        # on the loop's own thread, after the telemetry and Zenoh threads exist (they stay fair-scheduled)
+        self.realtime = make_loop_realtime(self.realtime_mode, self.realtime_priority, "fcu.realtime",
+                                           free_running=not self.lockstep)
         self.log(self.banner())
         self._announce_sync()
         try:
@@ -268,6 +274,8 @@ class FcuApp:
         mode = ("lockstep, " + describe_spin(self.spin_mode, self.spin_window_s, self.cpus) if self.lockstep
                 else f"free-running at {self.rate_hz} Hz, "
                 + describe_spin(self.spin_mode, self.spin_window_s, self.cpus, what="deadline wait"))
+        if self.realtime is not None:
+            mode += ", " + self.realtime.describe("fcu.realtime")
         if self.sync is not None:
             mode += ", synchronous offboard"
         tel = self.telemetry.endpoint if self.telemetry else "off"

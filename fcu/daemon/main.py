@@ -31,6 +31,7 @@ def _check_config(cfg, args) -> None:
 
 def _serve(cfg, args, log, stop) -> int:
     from geoadapt.mavlink_codec import SigningKeyError
+    from geoadapt.realtime import RealtimeRefused
     from geoadapt.udp import PortInUseError
 
     from .app import FcuApp  # after config validation: a bad file fails fast and binds nothing
@@ -47,6 +48,8 @@ def _serve(cfg, args, log, stop) -> int:
     stop.on_set(lambda: setattr(app, "running", False))
     try:
         app.run()
+    except RealtimeRefused as e:
+        raise ConfigError("fcu.realtime", str(e)) from None
     finally:
         app.close()
     return 0

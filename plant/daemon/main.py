@@ -22,6 +22,7 @@ from geoadapt.config import ConfigError
 from geoadapt.daemon_main import DaemonSpec
 from geoadapt.daemon_main import build_parser as _build_parser
 from geoadapt.daemon_main import main as _main
+from geoadapt.realtime import RealtimeRefused
 from geoadapt.startup import StartupError, fcu_address_host, port_of, resolve_host
 
 __all__ = ["main", "build_parser", "parse_fcu_address"]
@@ -98,6 +99,7 @@ def _serve(cfg, args, log, stop) -> int:
 
     telemetry = None
     server = None
+    refused: RealtimeRefused | None = None
     code = 0
     try:
         telemetry = make_telemetry(
@@ -105,6 +107,11 @@ def _serve(cfg, args, log, stop) -> int:
             args.instance, host, cfg["link.zenoh_port_base"], log.info,
         )
         server = PlantServer(cfg, args.instance, ep, plant, fcu_addr=fcu_addr, telemetry=telemetry, log=log.info)
+        try:  # this thread runs the loop; the telemetry threads exist and stay fair-scheduled
+            server.apply_realtime()
+        except RealtimeRefused as e:
+            server, refused = None, e  # nothing ran: no stats line; the error once everything is closed
+            return code
         log.info(server.describe())
         _set_timer_slack()
         server.run(stop.is_set)
@@ -124,6 +131,8 @@ def _serve(cfg, args, log, stop) -> int:
             log.info(server.stats_line())
             if time.monotonic() - t0 > 1.0:
                 log.info(f"shutdown took {time.monotonic() - t0:.1f} s")
+        if refused is not None:
+            raise ConfigError("plant.realtime", str(refused)) from None
     return code
 
 

@@ -81,6 +81,7 @@ from geoadapt.mavlink_codec import MavCodec, mavlink2
 from geoadapt.plant_link import MSG_ID_HIL_ACTUATOR_CONTROLS, decode_actuators, encode_odometry
 from geoadapt.spin import describe as describe_spin
 from geoadapt.spin import spin_window_s, usable_cpus
+from geoadapt.realtime import Outcome, make_loop_realtime
 from geoadapt.udp import UdpEndpoint
 
 from .lockstep import Lockstep, Pacer, RateMeter, period_us_for
@@ -146,6 +147,8 @@ class PlantServer:
         self.spin_mode, self.cpus = cfg["plant.spin"], usable_cpus()
         # the busy-poll window of every wait: the fcu's answer, the pacer's and the free-running deadlines
         self.spin_window_s = spin_window_s(self.spin_mode, self.spin_s, self.cpus)  # geoadapt/spin.py
+        self.realtime_mode, self.realtime_priority = cfg["plant.realtime"], int(cfg["plant.realtime_priority"])
+        self.realtime: Outcome | None = None  # set by apply_realtime(), on the thread that will run the loop
         self.machine = Lockstep(self.period_us, float(cfg["plant.lockstep_timeout_s"]))
         self.pacer = Pacer(self.speed_factor)
         self.hold = CommandHold(float(cfg["plant.command_timeout_s"]))
@@ -187,6 +190,13 @@ class PlantServer:
     def mode_name(self) -> str:
         return "lockstep" if self.lockstep else "free-running"
 
+    def apply_realtime(self) -> Outcome:
+        """The loop thread's scheduling as ``plant.realtime`` says (geoadapt/realtime.py). Call on the thread that
+        will call :meth:`run`, after the telemetry threads exist; raises RealtimeRefused for a refused ``on``."""
+        self.realtime = make_loop_realtime(self.realtime_mode, self.realtime_priority, "plant.realtime",
+                                           free_running=not self.lockstep)
+        return self.realtime
+
     def describe(self) -> str:
         """The start-up line."""
         host, port = self.ep.local_addr[0], self.ep.local_addr[1]
@@ -198,7 +208,8 @@ class PlantServer:
         return (
             f"plant instance {self.instance}: plant link udp {format_addr((host, port))} (fcu: {fcu}), "
             f"sysid {self.sysid} compid {self.compid}, {self.mode_name}"
-            + f" ({describe_spin(self.spin_mode, self.spin_window_s, self.cpus, what=wait)})"
+            + f" ({describe_spin(self.spin_mode, self.spin_window_s, self.cpus, what=wait)}"
+            + (f", {self.realtime.describe('plant.realtime')})" if self.realtime is not None else ")")
             + f", speed {speed}, "
             f"rate {self.rate_hz} Hz (period {self.period_us} us), telemetry {self.telemetry.describe()}"
         )
