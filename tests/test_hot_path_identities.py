@@ -2,10 +2,11 @@
 the first n blend coefficients, and BlendedReference.sample's memo of the last instant sampled."""
 from __future__ import annotations
 
+import math
 import random
 import struct
 
-from fcu.commander.braking import BrakeLimits, correction, plan_brake, stopping_point
+from fcu.commander.braking import RAMP_MIN_S, BrakeLimits, correction, plan_brake, stopping_point
 from fcu.commander.polynomials import blend_coefficients
 from fcu.commander.reference_model import AxisCommand, BlendedReference, Limits, plan
 
@@ -219,6 +220,47 @@ def test_on_state_checks_and_converts_as_before():
             assert cmd._x is None
 
 
+def _root_closed_form_loop(v0, a0, lo, hi, jerk):
+    """braking._root_closed_form as first written (the reference its hoisted form is checked against): the root of
+    `_v_gain` in (lo, hi) in closed form, or None if it lies at a jump of `_v_gain`.
+
+    Between the breakpoints a0 ± R·J, a0, ±R·J, 0 (R = RAMP_MIN_S) each ramp time is either R or |·|/J, so the
+    end speed is a quadratic in a1 there: v0 + ½(a0 + a1)·T1 + ½a1·T3 with ½(a0 + a1)·(a1 − a0)·s/J = ½s(a1² − a0²)/J
+    or ½R(a0 + a1), and ½a1·T3 = ½s'a1²/J or ½R·a1. The end speed does not decrease in a1, so the one piece whose
+    quadratic changes sign holds the root. About 20 times cheaper than the bisection it replaces (the geofence
+    predicts a stop for every setpoint; issue 14)."""
+    rj = RAMP_MIN_S * jerk
+    cuts = sorted({lo, hi, *(b for b in (a0 - rj, a0, a0 + rj, -rj, 0.0, rj) if lo < b < hi)})
+    for x0, x1 in zip(cuts, cuts[1:]):
+        m = 0.5 * (x0 + x1)  # which branch each ramp time takes on this piece
+        c0, c1, c2 = v0, 0.0, 0.0
+        d = m - a0
+        if abs(d) / jerk >= RAMP_MIN_S:
+            sgn = 1.0 if d > 0.0 else -1.0
+            c0 -= 0.5 * sgn * a0 * a0 / jerk
+            c2 += 0.5 * sgn / jerk
+        else:
+            c0 += 0.5 * RAMP_MIN_S * a0
+            c1 += 0.5 * RAMP_MIN_S
+        if abs(m) / jerk >= RAMP_MIN_S:
+            c2 += 0.5 * (1.0 if m > 0.0 else -1.0) / jerk
+        else:
+            c1 += 0.5 * RAMP_MIN_S
+        f0 = c0 + (c1 + c2 * x0) * x0
+        f1 = c0 + (c1 + c2 * x1) * x1
+        if not (f0 <= 0.0 < f1):
+            continue
+        if c2 == 0.0:
+            r = -c0 / c1
+        else:  # the root in [x0, x1] of c2 a² + c1 a + c0 (numerically stable form)
+            disc = math.sqrt(max(c1 * c1 - 4.0 * c2 * c0, 0.0))
+            q = -0.5 * (c1 + math.copysign(disc, c1))
+            cands = [q / c2] + ([c0 / q] if q != 0.0 else [])
+            r = min(cands, key=lambda a: 0.0 if x0 <= a <= x1 else min(abs(a - x0), abs(a - x1)))
+        return min(max(r, x0), x1)
+    return None
+
+
 def test_root_closed_form_is_the_loop_bit_for_bit():
     """braking._root_closed_form (invariants hoisted, no key function) against the loop it replaces, on the brackets
     solve_axis gives it and on breakpoints, zeros of either sign and ties."""
@@ -232,7 +274,7 @@ def test_root_closed_form_is_the_loop_bit_for_bit():
         a0 = rng.choice((0.0, -0.0, rj, -rj, 2 * rj, rng.uniform(-12, 12), rng.uniform(-1e-9, 1e-9)))
         v0 = rng.choice((0.0, -0.0, rng.uniform(-15, 15), rng.uniform(-1e-6, 1e-6)))
         lo, hi = -a_neg, a_pos
-        fast, loop = b._root_closed_form(v0, a0, lo, hi, jerk), b._root_closed_form_loop(v0, a0, lo, hi, jerk)
+        fast, loop = b._root_closed_form(v0, a0, lo, hi, jerk), _root_closed_form_loop(v0, a0, lo, hi, jerk)
         assert (fast is None) == (loop is None)
         if fast is not None:
             assert _bits((fast,)) == _bits((loop,)), (v0, a0, lo, hi, jerk)
@@ -332,7 +374,7 @@ def test_solve_axis_is_the_composition_of_its_helpers():
             a1 = hi
             T2 = -f_hi / a_pos if a_pos > 0.0 else 0.0
         else:
-            a1 = b._root_closed_form_loop(v0, a0, lo, hi, jerk)
+            a1 = _root_closed_form_loop(v0, a0, lo, hi, jerk)
             if a1 is None:
                 a1 = b._root_bisect(v0, a0, lo, hi, jerk)
             T2 = 0.0

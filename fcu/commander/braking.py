@@ -121,8 +121,10 @@ def _root_bisect(v0, a0, lo, hi, jerk) -> float:
 
 
 def _root_closed_form(v0, a0, lo, hi, jerk):
-    """`_root_closed_form_loop` with its loop's invariants hoisted and no generator or key function: the same
-    operations in the same order (tests/test_hot_path_identities.py), about twice as cheap (issue 14)."""
+    """The root of `_v_gain` in (lo, hi) in closed form, or None if it lies at a jump of `_v_gain`: the loop it was
+    first written as (kept in tests/test_hot_path_identities.py as `_root_closed_form_loop`, with its derivation)
+    with the loop's invariants hoisted and no generator or key function, the same operations in the same order,
+    about twice as cheap (issue 14)."""
     R = RAMP_MIN_S
     rj = R * jerk
     pts = {lo, hi}  # the same insertion order as the loop's set display (which of 0.0 / -0.0 stays)
@@ -169,46 +171,6 @@ def _root_closed_form(v0, a0, lo, hi, jerk):
                 k2 = 0.0 if x0 <= r2 <= x1 else min(abs(r2 - x0), abs(r2 - x1))
                 if k2 < k1:
                     r = r2
-        return min(max(r, x0), x1)
-    return None
-
-
-def _root_closed_form_loop(v0, a0, lo, hi, jerk):
-    """The root of `_v_gain` in (lo, hi) in closed form, or None if it lies at a jump of `_v_gain`.
-
-    Between the breakpoints a0 ± R·J, a0, ±R·J, 0 (R = RAMP_MIN_S) each ramp time is either R or |·|/J, so the
-    end speed is a quadratic in a1 there: v0 + ½(a0 + a1)·T1 + ½a1·T3 with ½(a0 + a1)·(a1 − a0)·s/J = ½s(a1² − a0²)/J
-    or ½R(a0 + a1), and ½a1·T3 = ½s'a1²/J or ½R·a1. The end speed does not decrease in a1, so the one piece whose
-    quadratic changes sign holds the root. About 20 times cheaper than the bisection it replaces (the geofence
-    predicts a stop for every setpoint; issue 14)."""
-    rj = RAMP_MIN_S * jerk
-    cuts = sorted({lo, hi, *(b for b in (a0 - rj, a0, a0 + rj, -rj, 0.0, rj) if lo < b < hi)})
-    for x0, x1 in zip(cuts, cuts[1:]):
-        m = 0.5 * (x0 + x1)  # which branch each ramp time takes on this piece
-        c0, c1, c2 = v0, 0.0, 0.0
-        d = m - a0
-        if abs(d) / jerk >= RAMP_MIN_S:
-            sgn = 1.0 if d > 0.0 else -1.0
-            c0 -= 0.5 * sgn * a0 * a0 / jerk
-            c2 += 0.5 * sgn / jerk
-        else:
-            c0 += 0.5 * RAMP_MIN_S * a0
-            c1 += 0.5 * RAMP_MIN_S
-        if abs(m) / jerk >= RAMP_MIN_S:
-            c2 += 0.5 * (1.0 if m > 0.0 else -1.0) / jerk
-        else:
-            c1 += 0.5 * RAMP_MIN_S
-        f0 = c0 + (c1 + c2 * x0) * x0
-        f1 = c0 + (c1 + c2 * x1) * x1
-        if not (f0 <= 0.0 < f1):
-            continue
-        if c2 == 0.0:
-            r = -c0 / c1
-        else:  # the root in [x0, x1] of c2 a² + c1 a + c0 (numerically stable form)
-            disc = math.sqrt(max(c1 * c1 - 4.0 * c2 * c0, 0.0))
-            q = -0.5 * (c1 + math.copysign(disc, c1))
-            cands = [q / c2] + ([c0 / q] if q != 0.0 else [])
-            r = min(cands, key=lambda a: 0.0 if x0 <= a <= x1 else min(abs(a - x0), abs(a - x1)))
         return min(max(r, x0), x1)
     return None
 
