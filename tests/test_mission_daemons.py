@@ -42,7 +42,15 @@ class Client(OffboardClient):
             self.inbox.append(m)
 
     def send(self, m):
+        # A GCS reads its link all the time; this client reads only while it waits. What queued up meanwhile is
+        # read first: the fcu streams at vehicle time (several times real time in lockstep), and a reply arriving
+        # at a socket buffer still full of stream messages is dropped by the kernel.
+        self.drain()
         self.conn.mav.send(m)
+
+    def drain(self):
+        while (m := self.conn.recv_match(blocking=False)) is not None:
+            self._handle(m)
 
     def recv(self, timeout_s):
         end = time.monotonic() + timeout_s
