@@ -37,9 +37,16 @@ SUMMARY_KEYS = ("rms_position_error_last10s_m", "mean_position_error_last10s_m",
                 "client_rms_position_error_last10s_m")
 
 
+def _sigint_default():
+    """preexec_fn: SIGINT as a terminal's foreground job has it. A test run started in the background of a
+    script without job control (`(cmd &)`) ignores SIGINT and its children inherit that: the fleet then ignored
+    the test's Ctrl-C and flew on (seen in such a run: SigIgn of pytest and gcs fleet 0x01001007)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def gcs_fleet(*args):
     return subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fleet", *args], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_sigint_default)
 
 
 def daemons_of(instances):
