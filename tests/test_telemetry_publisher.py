@@ -94,6 +94,45 @@ def test_publish_many_queues_and_drops_as_publish_one_by_one():
         b"c%d" % i for i in range(9)]
 
 
+def test_lossless_publish_many_waits_for_the_drain_instead_of_dropping():
+    """fcu in lockstep (no deadline): with the drain thread stuck, a burst that would fill the queue past half
+    waits for it (the caller's vehicle time slows) instead of evicting samples; bounded by lossless_wait_s."""
+    fs = FakeSession()
+    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=20, period_s=0.001, lossless=True, lossless_wait_s=30.0)
+    try:
+        pub.publish("state", b"first")
+        assert fs.entered.wait(5)          # the drain thread is stuck inside put()
+        pub.publish_many([("state", b"a%d" % i) for i in range(9)])  # 9 <= 10: queued at once
+        assert pub.queued == 9 and pub.waits == 0
+        done = threading.Event()
+        t = threading.Thread(target=lambda: (pub.publish_many([("state", b"b%d" % i) for i in range(9)]), done.set()))
+        t.start()
+        assert not done.wait(0.3) and pub.waits == 1  # 18 > 10: waiting, nothing evicted
+        assert pub.queued == 9 and pub.dropped == 0
+        fs.gate.set()                      # the drain runs: the burst goes in
+        t.join(10)
+        assert done.is_set() and pub.dropped == 0
+        assert pub.close(timeout=5)
+    finally:
+        fs.gate.set()
+        pub.close(timeout=5)
+    assert fs.log == [b"first"] + [b"a%d" % i for i in range(9)] + [b"b%d" % i for i in range(9)]
+
+
+def test_lossless_wait_is_bounded_then_drops_as_before():
+    fs = FakeSession()
+    pub = TelemetryPublisher(fs, "geoadapt/0/fcu", maxlen=20, period_s=0.001, lossless=True, lossless_wait_s=0.05)
+    try:
+        pub.publish("state", b"first")
+        assert fs.entered.wait(5)
+        for c in b"abc":
+            pub.publish_many([("state", bytes([c]) + b"%d" % i) for i in range(9)])
+        assert pub.waits == 2 and pub.queued == 20 and pub.dropped == 7  # as without lossless, once the wait ends
+    finally:
+        fs.gate.set()
+        pub.close(timeout=5)
+
+
 def test_close_returns_even_if_a_put_hangs():
     fs = FakeSession()
     pub = TelemetryPublisher(fs, "geoadapt/0/fcu")

@@ -55,8 +55,9 @@ class FcuTelemetry:
         try:
             self.token = declare_liveliness_token(self.session, instance, "fcu")
             self.queryable = declare_schema_queryable(self.session, instance)
+            # lockstep has no deadline: a starved drain thread slows vehicle time rather than losing samples
             self.pub = TelemetryPublisher(self.session, daemon_prefix(instance, "fcu"),
-                                          period_s=1.0 / cfg["fcu.rate_hz"])
+                                          period_s=1.0 / cfg["fcu.rate_hz"], lossless=bool(cfg["fcu.lockstep"]))
             self.pub.declare([t.split("/", 1)[1] for t in FCU_TOPICS])
         except Exception:
             self.session.close()

@@ -81,6 +81,8 @@ class TelemetryPublisher:
         quiet_s: float = 100e-6,
         congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.BLOCK,
         priority: zenoh.Priority = zenoh.Priority.DATA,
+        lossless: bool = False,
+        lossless_wait_s: float = 1.0,
     ):
         if maxlen < 1:
             raise ValueError("maxlen must be >= 1")
@@ -95,6 +97,12 @@ class TelemetryPublisher:
         self.quiet_s = quiet_s
         self._last_ns = 0
         self._cc = congestion_control
+        # Lockstep callers have no deadline: rather than drop, publish_many waits (bounded) for the drain thread
+        # once the queue is half full. A starved drain thread (a loaded machine) then slows vehicle time instead
+        # of losing samples; free-running callers keep the never-blocking behaviour.
+        self.lossless = bool(lossless)
+        self.lossless_wait_s = float(lossless_wait_s)
+        self.waits = 0  # times publish_many waited for the drain thread (lossless)
         self._priority = priority
         self._queue: deque[tuple[str, Any]] = deque(maxlen=maxlen)
         self._publishers: dict[str, Any] = {}
@@ -125,11 +133,28 @@ class TelemetryPublisher:
         """Queue several ``(topic, payload)`` at once: one deque extend and one clock read for a whole tick's burst
         (the fcu queues 9 samples a tick). Same drops and counts as calling :meth:`publish` for each."""
         q = self._queue
+        if self.lossless and len(q) + len(items) > self.maxlen // 2:
+            self.wait_below(self.maxlen // 4, self.lossless_wait_s)
         over = len(q) + len(items) - self.maxlen
         if over > 0:
             self.dropped += over
         q.extend(items)
         self._last_ns = _monotonic_ns()
+
+    def wait_below(self, n: int, timeout_s: float) -> bool:
+        """Wake the drain thread and wait until fewer than ``n`` samples are queued, at most ``timeout_s``
+        (sleeping, so the drain thread gets the GIL). True if the queue got there."""
+        q = self._queue
+        if len(q) < n:
+            return True
+        self.waits += 1
+        self._wake.set()
+        end = time.monotonic() + timeout_s
+        while len(q) >= n:
+            if self._closed or not self._thread.is_alive() or time.monotonic() > end:
+                return False
+            time.sleep(0.0002)
+        return True
 
     def dropped_after(self, n: int) -> int:
         """``dropped`` as it will be once ``n`` more samples are queued (for a tick that reports it in a sample)."""
