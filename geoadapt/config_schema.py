@@ -116,6 +116,20 @@ PAYLOAD_EVENT_ITEMS: tuple[Key, ...] = (
     ),
 )
 
+def _realtime_keys(d: str, other: str) -> tuple[Key, Key]:
+    """``<d>.realtime`` and ``<d>.realtime_priority``: the same two keys for both daemons (geoadapt/realtime.py)."""
+    return (
+        Key(f"{d}.realtime", STR, "auto",
+            f"Scheduling of the {d}'s loop thread: auto = SCHED_FIFO at {d}.realtime_priority when free-running, "
+            "where the system allows it (root or CAP_SYS_NICE), else fair scheduling, as PX4 on Linux; on = "
+            "SCHED_FIFO, also in lockstep, or fail at start; off = fair scheduling. A woken fair-scheduled loop can "
+            f"wait a slice behind the {other}, the clients and the Zenoh threads (geoadapt/realtime.py).",
+            choices=("auto", "on", "off")),
+        Key(f"{d}.realtime_priority", INT, 10,
+            f"SCHED_FIFO priority of the {d}'s loop thread when {d}.realtime applies it.", ge=1, le=98),
+    )
+
+
 SCHEMA: tuple[Key, ...] = (
     # ---- world
     Key("world.gravity", FLOAT, 9.81, "Gravitational acceleration g; gravity acts along +e3 (down, NED).", "m/s²", gt=0.0, le=100.0),
@@ -310,14 +324,7 @@ SCHEMA: tuple[Key, ...] = (
         "Busy-poll (plant.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the fcu, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
-    Key("plant.realtime", STR, "auto",
-        "Scheduling of the plant's loop thread: auto = SCHED_FIFO at plant.realtime_priority when free-running, "
-        "where the system allows it (root or CAP_SYS_NICE), else fair scheduling, as PX4 on Linux; on = SCHED_FIFO, "
-        "also in lockstep, or fail at start; off = fair scheduling. A woken fair-scheduled loop can wait a slice "
-        "behind the fcu, the clients and the Zenoh threads (geoadapt/realtime.py).",
-        choices=("auto", "on", "off")),
-    Key("plant.realtime_priority", INT, 10,
-        "SCHED_FIFO priority of the plant's loop thread when plant.realtime applies it.", ge=1, le=98),
+    *_realtime_keys("plant", "fcu"),
     Key("plant.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry (plant/truth, inertia, wind, sim) every step."),
     # ---- link (the instance number N is added to every port at run time)
     Key("link.host", STR, "127.0.0.1", "Address both daemons bind and send to (loopback by default)."),
@@ -416,14 +423,7 @@ SCHEMA: tuple[Key, ...] = (
         "Busy-poll (fcu.spin_s) instead of sleeping: on, off, or auto = only with at least 4 usable CPUs (a "
         "spinning daemon takes a core from the plant, the client and the telemetry threads on a smaller machine).",
         choices=("auto", "on", "off")),
-    Key("fcu.realtime", STR, "auto",
-        "Scheduling of the fcu's loop thread: auto = SCHED_FIFO at fcu.realtime_priority when free-running, "
-        "where the system allows it (root or CAP_SYS_NICE), else fair scheduling, as PX4 on Linux; on = SCHED_FIFO, "
-        "also in lockstep, or fail at start; off = fair scheduling. A woken fair-scheduled loop can wait a slice "
-        "behind the plant, the clients and the Zenoh threads (geoadapt/realtime.py).",
-        choices=("auto", "on", "off")),
-    Key("fcu.realtime_priority", INT, 10,
-        "SCHED_FIFO priority of the fcu's loop thread when fcu.realtime applies it.", ge=1, le=98),
+    *_realtime_keys("fcu", "plant"),
     Key("fcu.telemetry.enabled", BOOL, True, "Publish Zenoh telemetry every control tick."),
     Key("fcu.telemetry.connect", STR, None,
         "Other Zenoh routers the fcu's router also connects to, comma-separated proto/host:port (e.g. "

@@ -26,7 +26,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 import zenoh
 
@@ -57,6 +57,15 @@ def cdr_encoding(key: str) -> zenoh.Encoding | None:
     parts = split_key(key)
     mt = TOPIC_TYPES.get(parts[1]) if parts else None
     return zenoh.Encoding.APPLICATION_CDR.with_schema(mt.schema_name) if mt else None
+
+
+def undeclare_all(entities: Iterable[Any]) -> None:
+    """Undeclare zenoh entities (publishers, listeners, tokens), ignoring those the session already dropped."""
+    for e in entities:
+        try:
+            e.undeclare()
+        except Exception:  # noqa: BLE001 - the session may already be closed
+            pass
 
 
 class TelemetryPublisher:
@@ -263,17 +272,9 @@ class TelemetryPublisher:
         self._thread.join(timeout)
         if self._thread.is_alive():
             return False
-        for listener in self._listeners:
-            try:
-                listener.undeclare()
-            except Exception:  # noqa: BLE001 - the session may already be closed
-                pass
+        undeclare_all(self._listeners)
         self._listeners.clear()
-        for pub in self._publishers.values():
-            try:
-                pub.undeclare()
-            except Exception:  # noqa: BLE001 - the session may already be closed
-                pass
+        undeclare_all(self._publishers.values())
         self._publishers.clear()
         return True
 

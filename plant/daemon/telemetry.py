@@ -219,11 +219,9 @@ class ZenohTelemetry:
         if pub is not None:
             pub.close()
             self._final = (pub.published, pub.dropped)
-        for tok in self._tokens:
-            try:
-                tok.undeclare()
-            except Exception:  # noqa: BLE001 - the session may be going away
-                pass
+        if self._tokens:
+            from geoadapt.telemetry.publisher import undeclare_all  # lazy, as above: no zenoh import without telemetry
+            undeclare_all(self._tokens)
         self._tokens.clear()
         if session is not None:
             session.close()
